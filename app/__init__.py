@@ -1,0 +1,1 @@
+"""app: the qh-sandbox viser front end and command line."""

@@ -1,0 +1,395 @@
+"""The velocity potential field: velocity, potential Phi, speed and the analytic Jacobian.
+
+Conventions (``../shared/DESIGN.md``): for a point p, obstacle centres o_i, goal g and
+perp(x, y) = (-y, x),
+
+    v(p) = U (cos a, sin a)                                 uniform flow, eq. 1
+         + sum_i q_i (p - o_i) / |p - o_i|^2                source (V_n), eq. 2
+         + k_t sum_i c_i perp(p - o_i) / |p - o_i|^2        vortex (V_t), eq. 2
+         + k_g (g - p) / r^2                                harmonic goal, eq. 3/4
+           or k_g (1 - exp(-k r^2)) / r * (g - p) / r       quasi-harmonic goal, eq. 5
+
+and v = -grad(Phi) for the vortex-free part. Every function takes points of shape
+``(..., 2)`` and is vectorised over the leading axes; a float32 input is computed in
+float32 (the display grid), anything else in float64.
+
+Singular points: within ``core_radius`` of an obstacle centre (or of a harmonic goal) the
+distance is clipped to ``core_radius``, so values there are finite but not the field's;
+use :func:`inside_obstacles` to mask bodies.
+
+>>> import numpy as np
+>>> from qhcore.scene import parse_scene
+>>> f = compile_field(parse_scene({"name": "sink", "bounds": [[-1, -1], [1, 1]],
+...                                "goal": {"position": [0, 0], "model": "harmonic"}}))
+>>> velocity(f, np.array([0.5, 0.0])).round(6).tolist()
+[-2.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import special
+
+from qhcore.scene import Scene
+
+__all__ = [
+    "CompiledField",
+    "GridSample",
+    "compile_field",
+    "ein",
+    "grid_points",
+    "inside_obstacles",
+    "jacobian",
+    "potential",
+    "sample_grid",
+    "singular_points",
+    "speed",
+    "velocity",
+]
+
+EULER_GAMMA = 0.5772156649015329
+_EIN_SERIES_MAX = 1e-2
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledField:
+    """A scene's field as arrays. Build with :func:`compile_field`; vary with ``with_``."""
+
+    centres: NDArray[np.float64]
+    """(N, 2) obstacle centres, units."""
+    q: NDArray[np.float64]
+    """(N,) source strengths."""
+    circulation: NDArray[np.float64]
+    """(N,) vortex senses c_i (multiplied by k_t)."""
+    radii: NDArray[np.float64]
+    """(N,) body radii (half side for squares), units."""
+    square: NDArray[np.bool_]
+    """(N,) True where the body is a square."""
+    k_t: float = 0.0
+    uniform: tuple[float, float] = (0.0, 0.0)
+    """U (cos a, sin a), units/s."""
+    goal: tuple[float, float] | None = None
+    goal_model: Literal["quasi-harmonic", "harmonic"] = "quasi-harmonic"
+    k_g: float = 1.0
+    k: float = 1.0
+    core_radius: float = 1e-9
+    """Distances to a singular centre are clipped to this, units."""
+
+    @property
+    def n_obstacles(self) -> int:
+        return int(self.q.shape[0])
+
+    def with_(self, **changes: object) -> CompiledField:
+        """A copy with some attributes changed (``f.with_(k_t=0.5)``)."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def compile_field(scene: Scene, *, k_t: float | None = None) -> CompiledField:
+    """Arrays for a scene; ``k_t`` overrides ``scene.field.k_t``."""
+    n = len(scene.obstacles)
+    centres = np.array([o.position for o in scene.obstacles], dtype=np.float64).reshape(n, 2)
+    a = math.radians(scene.field.uniform_angle_deg)
+    u = scene.field.uniform_speed
+    goal = scene.goal
+    return CompiledField(
+        centres=centres,
+        q=np.array([o.q for o in scene.obstacles], dtype=np.float64),
+        circulation=np.array([o.circulation for o in scene.obstacles], dtype=np.float64),
+        radii=np.array([o.radius for o in scene.obstacles], dtype=np.float64),
+        square=np.array([o.shape == "square" for o in scene.obstacles], dtype=bool),
+        k_t=scene.field.k_t if k_t is None else float(k_t),
+        uniform=(u * math.cos(a), u * math.sin(a)),
+        goal=None if goal is None else (float(goal.position[0]), float(goal.position[1])),
+        goal_model="quasi-harmonic" if goal is None else goal.model,
+        k_g=1.0 if goal is None else goal.k_g,
+        k=1.0 if goal is None else goal.k,
+        core_radius=1e-9 * max(scene.extent, 1e-12),
+    )
+
+
+def _as_points(p: ArrayLike) -> NDArray[np.floating]:
+    arr = np.asarray(p)
+    if arr.dtype != np.float32:
+        arr = arr.astype(np.float64, copy=False)
+    if arr.shape[-1:] != (2,):
+        raise ValueError(f"points must have shape (..., 2), got {arr.shape}")
+    return arr
+
+
+def _quasi_h(s: NDArray[np.floating], r2: NDArray[np.floating], k: float) -> NDArray[np.floating]:
+    """h(r) = (1 - exp(-k r^2)) / r^2, finite (= k) at r = 0."""
+    h = -np.expm1(-s)
+    small = s < 1e-6
+    np.divide(h, r2, out=h, where=~small)
+    if small.any():
+        h[small] = k * (1.0 - 0.5 * s[small])
+    return h
+
+
+def velocity(
+    field: CompiledField, p: ArrayLike, obstacle_weight: ArrayLike | None = None
+) -> NDArray[np.floating]:
+    """Velocity command v(p) of shape (..., 2), units/s (eq. 1, 2, 3/4 or 5).
+
+    ``obstacle_weight`` (broadcastable to (..., N)) scales obstacle i's source and vortex
+    terms at each point; the robots use it for their detection range.
+    """
+    pts = _as_points(p)
+    dtype = pts.dtype
+    shape = pts.shape[:-1]
+    flat = pts.reshape(-1, 2)  # 0-d inputs would turn the in-place temporaries into scalars
+    x, y = flat[:, 0], flat[:, 1]
+    vx = np.full(x.shape, field.uniform[0], dtype=dtype)
+    vy = np.full(x.shape, field.uniform[1], dtype=dtype)
+    if field.n_obstacles:
+        w = None if obstacle_weight is None else np.broadcast_to(
+            np.asarray(obstacle_weight, dtype=dtype), (*shape, field.n_obstacles)
+        ).reshape(-1, field.n_obstacles)
+        dx = np.empty_like(x)
+        dy = np.empty_like(x)
+        r2 = np.empty_like(x)
+        tmp = np.empty_like(x)
+        core2 = field.core_radius**2
+        for i in range(field.n_obstacles):
+            np.subtract(x, dtype.type(field.centres[i, 0]), out=dx)
+            np.subtract(y, dtype.type(field.centres[i, 1]), out=dy)
+            np.multiply(dx, dx, out=r2)
+            np.multiply(dy, dy, out=tmp)
+            r2 += tmp
+            np.maximum(r2, core2, out=r2)
+            np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
+            if w is not None:
+                r2 *= w[..., i]
+            qi = dtype.type(field.q[i])
+            ci = dtype.type(field.k_t * field.circulation[i])
+            # source: q d / |d|^2; vortex: k_t c perp(d) / |d|^2, perp(d) = (-dy, dx)
+            np.multiply(dx, qi, out=tmp)
+            if ci:
+                tmp -= ci * dy
+            tmp *= r2
+            vx += tmp
+            np.multiply(dy, qi, out=tmp)
+            if ci:
+                tmp += ci * dx
+            tmp *= r2
+            vy += tmp
+    if field.goal is not None:
+        ex = x - dtype.type(field.goal[0])
+        ey = y - dtype.type(field.goal[1])
+        r2 = ex * ex + ey * ey
+        if field.goal_model == "harmonic":
+            np.maximum(r2, field.core_radius**2, out=r2)
+            h = np.reciprocal(r2)
+        else:
+            h = _quasi_h(field.k * r2, r2, field.k)
+        h *= dtype.type(field.k_g)
+        vx -= h * ex
+        vy -= h * ey
+    return np.stack((vx, vy), axis=-1).reshape(*shape, 2)
+
+
+def speed(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
+    """|v(p)| of shape (...), units/s."""
+    v = velocity(field, p)
+    return np.hypot(v[..., 0], v[..., 1])
+
+
+def ein(s: ArrayLike) -> NDArray[np.floating]:
+    """Ein(s) = ln s + E1(s) + gamma = integral_0^s (1 - e^-t) / t dt, finite at s = 0.
+
+    >>> float(ein(0.0)), round(float(ein(1.0)), 12)
+    (0.0, 0.796599599297)
+    """
+    s_arr = np.asarray(s)
+    out_dtype = np.float32 if s_arr.dtype == np.float32 else np.float64
+    s64 = s_arr.astype(np.float64)
+    out = np.empty_like(s64)
+    small = s64 < _EIN_SERIES_MAX
+    big = ~small
+    if big.any():
+        sb = s64[big]
+        out[big] = np.log(sb) + special.exp1(sb) + EULER_GAMMA
+    if small.any():
+        ss = s64[small]
+        # Alternating series sum (-1)^(n+1) s^n / (n n!); five terms reach 1e-16 at s = 0.01.
+        out[small] = ss * (1 - ss * (1 / 4 - ss * (1 / 18 - ss * (1 / 96 - ss / 600))))
+    return out.astype(out_dtype, copy=False)
+
+
+def potential(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
+    """Phi(p) of shape (...), with v = -grad Phi for the vortex-free terms.
+
+    Phi = -U (x cos a + y sin a) - sum_i q_i ln|p - o_i| + Phi_goal, where Phi_goal is
+    k_g ln r (harmonic) or (k_g / 2) Ein(k r^2) (quasi-harmonic, eq. 5, finite at the goal).
+    The vortex potential -k_t c theta is multi-valued and left out.
+    """
+    pts = _as_points(p)
+    dtype = pts.dtype
+    shape = pts.shape[:-1]
+    flat = pts.reshape(-1, 2)
+    x, y = flat[:, 0], flat[:, 1]
+    phi = -(dtype.type(field.uniform[0]) * x + dtype.type(field.uniform[1]) * y)
+    core2 = field.core_radius**2
+    for i in range(field.n_obstacles):
+        r2 = (x - dtype.type(field.centres[i, 0])) ** 2 + (y - dtype.type(field.centres[i, 1])) ** 2
+        np.maximum(r2, core2, out=r2)
+        phi -= dtype.type(0.5 * field.q[i]) * np.log(r2)
+    if field.goal is not None:
+        r2 = (x - dtype.type(field.goal[0])) ** 2 + (y - dtype.type(field.goal[1])) ** 2
+        if field.goal_model == "harmonic":
+            np.maximum(r2, core2, out=r2)
+            phi += dtype.type(0.5 * field.k_g) * np.log(r2)
+        else:
+            phi += dtype.type(0.5 * field.k_g) * ein(field.k * r2).astype(dtype, copy=False)
+    return phi.reshape(shape)
+
+
+def jacobian(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
+    """Analytic Jacobian dv/dp of shape (..., 2, 2), float64: J[..., i, j] = d v_i / d p_j."""
+    pts = _as_points(p).astype(np.float64, copy=False)
+    shape = pts.shape[:-1]
+    jac = np.zeros((*shape, 2, 2))
+    core2 = field.core_radius**2
+    if field.n_obstacles:
+        d = pts[..., None, :] - field.centres  # (..., N, 2)
+        dx, dy = d[..., 0], d[..., 1]
+        r2 = np.maximum(dx * dx + dy * dy, core2)
+        inv4 = 1.0 / (r2 * r2)
+        q = field.q
+        c = field.k_t * field.circulation
+        # source q d/|d|^2: q (|d|^2 I - 2 d d^T) / |d|^4
+        jxx = q * (r2 - 2 * dx * dx)
+        jxy = q * (-2 * dx * dy)
+        jyy = q * (r2 - 2 * dy * dy)
+        # vortex c perp(d)/|d|^2, perp = (-dy, dx): c (|d|^2 R - 2 perp(d) d^T) / |d|^4
+        vxx = c * (2 * dy * dx)
+        vxy = c * (-r2 + 2 * dy * dy)
+        vyx = c * (r2 - 2 * dx * dx)
+        vyy = c * (-2 * dx * dy)
+        jac[..., 0, 0] = ((jxx + vxx) * inv4).sum(-1)
+        jac[..., 0, 1] = ((jxy + vxy) * inv4).sum(-1)
+        jac[..., 1, 0] = ((jxy + vyx) * inv4).sum(-1)
+        jac[..., 1, 1] = ((jyy + vyy) * inv4).sum(-1)
+    if field.goal is not None:
+        e = pts - np.asarray(field.goal)
+        ex, ey = e[..., 0], e[..., 1]
+        r2 = ex * ex + ey * ey
+        if field.goal_model == "harmonic":
+            r2 = np.maximum(r2, core2)
+            # v = -k_g e / |e|^2
+            a = -field.k_g / r2
+            b = 2 * field.k_g / (r2 * r2)
+        else:
+            # v = -k_g h(r) e with h = (1 - exp(-s)) / r^2, s = k r^2;
+            # J = -k_g (h I + (h'(r) / r) e e^T), h'/r = 2 k e^-s / r^2 - 2 (1 - e^-s) / r^4.
+            k = field.k
+            s = k * r2
+            small = s < 1e-3
+            r2s = np.where(small, 1.0, r2)
+            em = np.exp(-s)
+            h = np.where(small, k * (1 - s / 2 + s * s / 6), -np.expm1(-s) / r2s)
+            hr = np.where(
+                small,
+                k * k * (-1 + 2 * s / 3 - s * s / 4),
+                2 * k * em / r2s + 2 * np.expm1(-s) / (r2s * r2s),
+            )
+            a = -field.k_g * h
+            b = -field.k_g * hr
+        jac[..., 0, 0] += a + b * ex * ex
+        jac[..., 0, 1] += b * ex * ey
+        jac[..., 1, 0] += b * ex * ey
+        jac[..., 1, 1] += a + b * ey * ey
+    return jac
+
+
+def singular_points(field: CompiledField) -> NDArray[np.float64]:
+    """(M, 2) points where the field is singular: obstacle centres and a harmonic goal."""
+    pts = [field.centres]
+    if field.goal is not None and field.goal_model == "harmonic":
+        pts.append(np.asarray(field.goal, dtype=np.float64)[None])
+    return np.concatenate(pts, axis=0) if pts else np.zeros((0, 2))
+
+
+def inside_obstacles(field: CompiledField, p: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
+    """True where p (..., 2) lies inside an obstacle body grown by ``margin`` units.
+
+    Squares are axis-aligned with half side ``radius``; growing a square rounds its corners.
+    """
+    pts = _as_points(p).astype(np.float64, copy=False)
+    inside = np.zeros(pts.shape[:-1], dtype=bool)
+    for i in range(field.n_obstacles):
+        d = np.abs(pts - field.centres[i])
+        r = field.radii[i]
+        if field.square[i]:
+            outside = np.maximum(d - r, 0.0)
+            inside |= (np.hypot(outside[..., 0], outside[..., 1]) < margin) | (
+                (d[..., 0] < r) & (d[..., 1] < r))
+        else:
+            inside |= np.hypot(d[..., 0], d[..., 1]) < r + margin
+    return inside
+
+
+def clearance(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
+    """Distance (...) from p to the nearest obstacle surface, units (negative inside; +inf
+    with no obstacle). Squares are axis-aligned with half side ``radius``."""
+    pts = _as_points(p).astype(np.float64, copy=False)
+    best = np.full(pts.shape[:-1], np.inf)
+    for i in range(field.n_obstacles):
+        d = np.abs(pts - field.centres[i])
+        r = field.radii[i]
+        if field.square[i]:
+            outside = np.maximum(d - r, 0.0)
+            dist = np.hypot(outside[..., 0], outside[..., 1]) + np.minimum(
+                np.maximum(d[..., 0] - r, d[..., 1] - r), 0.0)
+        else:
+            dist = np.hypot(d[..., 0], d[..., 1]) - r
+        np.minimum(best, dist, out=best)
+    return best
+
+
+def grid_points(
+    bounds: tuple[tuple[float, float], tuple[float, float]], nx: int, ny: int,
+    dtype: type[np.floating] = np.float32,
+) -> tuple[NDArray[np.floating], NDArray[np.floating], NDArray[np.floating]]:
+    """``(xs (nx,), ys (ny,), points (ny, nx, 2))`` of a regular grid over the bounds."""
+    (x0, y0), (x1, y1) = bounds
+    xs = np.linspace(x0, x1, nx, dtype=dtype)
+    ys = np.linspace(y0, y1, ny, dtype=dtype)
+    pts = np.empty((ny, nx, 2), dtype=dtype)
+    pts[..., 0] = xs[None, :]
+    pts[..., 1] = ys[:, None]
+    return xs, ys, pts
+
+
+@dataclass(frozen=True, eq=False)
+class GridSample:
+    """The field on a regular grid; arrays are (ny, nx[, 2]) and indexed [iy, ix]."""
+
+    xs: NDArray[np.floating]
+    ys: NDArray[np.floating]
+    velocity: NDArray[np.floating]
+    speed: NDArray[np.floating]
+    potential: NDArray[np.floating]
+    inside: NDArray[np.bool_]
+    """True inside an obstacle body (values there are not meaningful)."""
+
+
+def sample_grid(
+    field: CompiledField,
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    nx: int = 200,
+    ny: int = 200,
+    dtype: type[np.floating] = np.float32,
+) -> GridSample:
+    """Velocity, speed and Phi on an ``ny x nx`` grid over the bounds (float32 by default)."""
+    xs, ys, pts = grid_points(bounds, nx, ny, dtype)
+    v = velocity(field, pts)
+    return GridSample(
+        xs=xs, ys=ys, velocity=v, speed=np.hypot(v[..., 0], v[..., 1]),
+        potential=potential(field, pts), inside=inside_obstacles(field, pts),
+    )

@@ -1,0 +1,393 @@
+"""Scene files: frozen pydantic models, loading, saving and the JSON Schema.
+
+A scene is everything the field, the robot and the human need: obstacles (sources with
+an optional vortex), the goal, the uniform flow and the robot. Files are ``.toml`` or
+``.json`` with the same keys (see ``../shared/DESIGN.md``, "Public contract"). Unknown keys
+are errors. Lengths are scene units (metres unless the scene says otherwise), speeds are
+units per second, angles in files are degrees.
+
+Scenes are immutable: an edit is ``scene.model_copy(update=...)`` or :func:`replace_obstacle`,
+which validates again and returns a new scene.
+
+>>> s = parse_scene({"name": "one", "bounds": [[-1, -1], [1, 1]],
+...                  "obstacles": [{"position": [0, 0], "q": 0.5}]})
+>>> s.obstacles[0].q, s.field.k_t
+(0.5, 0.0)
+>>> parse_scene({"name": "x", "bounds": [[0, 0], [1, 1]], "colour": 3})
+Traceback (most recent call last):
+...
+qhcore.scene.SceneError: <scene>: colour: unknown key
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
+
+__all__ = [
+    "STATIC_SCENES_DIR",
+    "Bounds",
+    "FieldParams",
+    "Goal",
+    "Human",
+    "Obstacle",
+    "Robot",
+    "Scene",
+    "SceneError",
+    "Simulation",
+    "list_static_scenes",
+    "load_scene",
+    "parse_scene",
+    "parse_scene_text",
+    "resolve_scene",
+    "save_scene",
+    "scene_json_schema",
+    "scene_to_dict",
+]
+
+STATIC_SCENES_DIR = Path(__file__).resolve().parent.parent / "static_scenes"
+
+
+class SceneError(ValueError):
+    """A scene that cannot be used; ``str(err)`` is one line naming the source and the key."""
+
+
+def _finite(x: float) -> float:
+    if not math.isfinite(x):
+        raise ValueError("must be a finite number")
+    return x
+
+
+Finite = Annotated[float, AfterValidator(_finite)]
+Positive = Annotated[float, Field(gt=0), AfterValidator(_finite)]
+NonNegative = Annotated[float, Field(ge=0), AfterValidator(_finite)]
+Vec2 = tuple[Finite, Finite]
+"""A point ``(x, y)`` in scene units."""
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class FieldParams(_Frozen):
+    """Global field parameters (eq. 1 and the vortex gain of eq. 2-4)."""
+
+    k_t: Finite = 0.0
+    """Tangential (vortex) gain; multiplies every obstacle's circulation."""
+    uniform_speed: Finite = 0.0
+    """U of the uniform flow (eq. 1), units/s."""
+    uniform_angle_deg: Finite = 0.0
+    """Direction a of the uniform flow, degrees counter-clockwise from +x."""
+
+
+class Goal(_Frozen):
+    """The goal sink: harmonic (eq. 3/4) or quasi-harmonic (eq. 5)."""
+
+    position: Vec2
+    model: Literal["quasi-harmonic", "harmonic"] = "quasi-harmonic"
+    k_g: Positive = 1.0
+    """Goal gain; the harmonic goal's speed is k_g / r."""
+    k: Positive = 1.0
+    """Quasi-harmonic shape constant, 1/units^2: the command fades inside r ~ 1/sqrt(k)."""
+    radius: Positive = 0.05
+    """Arrival radius, units: inside it the robot has reached the goal."""
+
+
+class Obstacle(_Frozen):
+    """A source (eq. 2, ``q``) with a vortex (eq. 2, ``k_t * circulation``) at its centre."""
+
+    position: Vec2
+    q: Finite = 1.0
+    """Source strength (the paper's q / 2 pi); negative makes a sink."""
+    circulation: Finite = 1.0
+    """Vortex sense and strength c (+1 counter-clockwise); the field's k_t scales it."""
+    radius: NonNegative = 0.05
+    """Body size, units: a circle's radius or half a square's side; 0 is a point element."""
+    shape: Literal["circle", "square"] = "circle"
+
+
+class Robot(_Frozen):
+    """The robot. Car parameters (eq. 6, 7) are required when ``model == "car"``."""
+
+    model: Literal["holonomic", "car"] = "holonomic"
+    position: Vec2
+    """Start position, units (the front-wheel centre for the car, eq. 6)."""
+    heading_deg: Finite = 90.0
+    max_speed: Positive = 1.0
+    """Speed limit, units/s."""
+    sensor_range: Positive | None = None
+    """Detection range, units; None sees everything."""
+    sensor_fade: NonNegative | None = None
+    """Width of the band inside sensor_range over which a term fades out, units.
+
+    None uses the default fade of :mod:`qhcore.robots`; 0 is a hard cut-off."""
+    radius: NonNegative = 0.0
+    """Footprint radius of a holonomic robot, units (0: a point)."""
+    wheelbase: Positive | None = None
+    """l: front to rear axle, units."""
+    track: Positive | None = None
+    """d: distance between the front wheels, units."""
+    wheel_radius: Positive | None = None
+    """r: wheel radius, units."""
+    max_steer_deg: Annotated[float, Field(gt=0, lt=90)] | None = None
+    max_steer_rate_deg: Positive | None = None
+    """Steering-rate limit |w|, degrees/s."""
+
+    @model_validator(mode="after")
+    def _car_needs_geometry(self) -> Robot:
+        if self.model == "car":
+            for key in ("wheelbase", "track", "wheel_radius", "max_steer_deg",
+                        "max_steer_rate_deg"):
+                if getattr(self, key) is None:
+                    raise ValueError(f"{key}: required for a car robot")
+        return self
+
+    @property
+    def heading_rad(self) -> float:
+        return math.radians(self.heading_deg)
+
+    @property
+    def max_steer_rad(self) -> float:
+        """Maximum steering angle theta_max of eq. 7, radians (car only)."""
+        if self.max_steer_deg is None:
+            raise ValueError("max_steer_deg: not set (holonomic robot)")
+        return math.radians(self.max_steer_deg)
+
+
+class Human(_Frozen):
+    """The walking human: a goal beyond follow_distance, an obstacle inside safety_distance."""
+
+    position: Vec2
+    speed: NonNegative = 1.0
+    """Walking speed, units/s."""
+    waypoints: tuple[Vec2, ...] = ()
+    """Points walked through in order; the last is where the human stops."""
+    follow_distance: Positive = 2.0
+    """Beyond this distance, units, the human attracts the robot."""
+    safety_distance: Positive = 1.0
+    """Inside this distance, units, the human repels the robot."""
+
+    @model_validator(mode="after")
+    def _band(self) -> Human:
+        if self.safety_distance >= self.follow_distance:
+            raise ValueError(
+                f"safety_distance: {self.safety_distance} must be below follow_distance "
+                f"{self.follow_distance}"
+            )
+        return self
+
+
+class Simulation(_Frozen):
+    """Defaults for ``qh-sandbox simulate`` (the command line overrides them)."""
+
+    duration: Positive = 30.0
+    """Simulated time, s."""
+    dt: Positive = 0.01
+    """Fixed step, s."""
+
+
+class Bounds(tuple[tuple[float, float], tuple[float, float]]):
+    """Not instantiated: documents that bounds are ``[[xmin, ymin], [xmax, ymax]]``."""
+
+
+class Scene(_Frozen):
+    """One scene file. ``bounds`` is ``((xmin, ymin), (xmax, ymax))`` in scene units."""
+
+    name: Annotated[str, Field(min_length=1)]
+    description: str = ""
+    """Markdown shown next to the scene in the sandbox."""
+    bounds: tuple[Vec2, Vec2]
+    field: FieldParams = FieldParams()
+    goal: Goal | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    robot: Robot | None = None
+    human: Human | None = None
+    simulation: Simulation | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scene:
+        (x0, y0), (x1, y1) = self.bounds
+        if not (x0 < x1 and y0 < y1):
+            raise ValueError(f"bounds: need xmin < xmax and ymin < ymax, got {self.bounds}")
+        for i, ob in enumerate(self.obstacles):
+            if self.goal is not None and _inside(ob, self.goal.position):
+                raise ValueError(f"goal.position: {self.goal.position} lies inside obstacles[{i}]")
+            if self.robot is not None and _inside(ob, self.robot.position, self.robot.radius):
+                raise ValueError(
+                    f"robot.position: {self.robot.position} lies inside obstacles[{i}]"
+                )
+            if self.human is not None and _inside(ob, self.human.position):
+                raise ValueError(f"human.position: {self.human.position} lies inside obstacles[{i}]")
+        return self
+
+    @property
+    def xmin(self) -> float:
+        return self.bounds[0][0]
+
+    @property
+    def ymin(self) -> float:
+        return self.bounds[0][1]
+
+    @property
+    def xmax(self) -> float:
+        return self.bounds[1][0]
+
+    @property
+    def ymax(self) -> float:
+        return self.bounds[1][1]
+
+    @property
+    def extent(self) -> float:
+        """The larger side of the bounds, units."""
+        return max(self.xmax - self.xmin, self.ymax - self.ymin)
+
+    def replace_obstacle(self, index: int, **update: Any) -> Scene:
+        """A new scene with obstacle ``index`` updated (validated)."""
+        obstacles = list(self.obstacles)
+        obstacles[index] = _revalidate(obstacles[index], update)
+        return _revalidate(self, {"obstacles": tuple(obstacles)})
+
+    def with_updates(self, **update: Any) -> Scene:
+        """A new, validated scene; nested models may be given as dicts."""
+        return _revalidate(self, update)
+
+
+def _revalidate(model: Any, update: dict[str, Any]) -> Any:
+    data = model.model_dump(mode="python")
+    for key, value in update.items():
+        data[key] = value.model_dump(mode="python") if isinstance(value, BaseModel) else (
+            [v.model_dump(mode="python") if isinstance(v, BaseModel) else v for v in value]
+            if isinstance(value, tuple | list) and key == "obstacles" else value
+        )
+    try:
+        return type(model).model_validate(data)
+    except ValidationError as err:
+        raise SceneError(_one_line(err, "<edit>")) from None
+
+
+def _inside(ob: Obstacle, p: tuple[float, float], margin: float = 0.0) -> bool:
+    dx, dy = p[0] - ob.position[0], p[1] - ob.position[1]
+    r = ob.radius + margin
+    if ob.shape == "square":
+        return max(abs(dx), abs(dy)) < r or (margin > 0 and math.hypot(
+            max(abs(dx) - ob.radius, 0.0), max(abs(dy) - ob.radius, 0.0)) < margin)
+    return math.hypot(dx, dy) < r
+
+
+def _loc(loc: tuple[int | str, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + part
+    return out
+
+
+def _one_line(err: ValidationError, source: str) -> str:
+    first = err.errors()[0]
+    # pydantic appends the failing union arm or the class name to loc; drop those.
+    loc = tuple(p for p in first["loc"] if not (isinstance(p, str) and p[:1].isupper()))
+    loc = tuple(p for p in loc if p not in ("function-after[_finite(), float]",
+                                            "constrained-float", "float", "none"))
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    key = _loc(loc)
+    inner = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
+    if first["type"] == "value_error" and inner:
+        # A model validator names its own key as "key: problem".
+        key = f"{key}.{inner.group(1)}" if key else inner.group(1)
+        msg = inner.group(2)
+    more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
+    return f"{source}: {key or '<scene>'}: {msg}{more}"
+
+
+def parse_scene(data: Any, source: str = "<scene>") -> Scene:
+    """Validate a decoded TOML/JSON document; raise :class:`SceneError` in one line."""
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: <scene>: expected a table of keys, got {type(data).__name__}")
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as err:
+        raise SceneError(_one_line(err, source)) from None
+
+
+def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: str) -> Scene:
+    """Parse scene text (an upload, say) without touching the file system."""
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise SceneError(f"{source}: <file>: not UTF-8 text") from None
+    try:
+        data = tomllib.loads(text) if fmt == "toml" else json.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{source}: <file>: invalid TOML: {err}") from None
+    except json.JSONDecodeError as err:
+        raise SceneError(f"{source}: <file>: invalid JSON: {err}") from None
+    return parse_scene(data, source)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Load a ``.toml`` or ``.json`` scene file."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".toml", ".json"):
+        raise SceneError(f"{path}: <file>: expected a .toml or .json scene file")
+    try:
+        text = path.read_bytes()
+    except OSError as err:
+        raise SceneError(f"{path}: <file>: {err.strerror or err}") from None
+    return parse_scene_text(text, "toml" if suffix == ".toml" else "json", str(path))
+
+
+def scene_to_dict(scene: Scene) -> dict[str, Any]:
+    """A JSON-ready dict of the scene, omitting unset optional sections."""
+    return scene.model_dump(mode="json", exclude_none=True)
+
+
+def save_scene(scene: Scene, path: str | Path) -> None:
+    """Write the scene as JSON (the format round-trips through :func:`load_scene`)."""
+    Path(path).write_text(json.dumps(scene_to_dict(scene), indent=2) + "\n", encoding="utf-8")
+
+
+def scene_json_schema() -> dict[str, Any]:
+    """The JSON Schema of a scene file (kept in ``static_scenes/scene.schema.json``)."""
+    schema = Scene.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "qh-sandbox scene"
+    return schema
+
+
+def list_static_scenes(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
+    """The scene files shipped in ``static_scenes/``, sorted by name."""
+    return sorted(p for p in directory.glob("*") if p.suffix in (".toml", ".json")
+                  and not p.name.endswith(".schema.json"))
+
+
+def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Scene:
+    """Load a scene by file path, or by a static scene's file stem (``fig1_two_obstacles``)."""
+    path = Path(name_or_path)
+    if path.suffix in (".toml", ".json") and path.exists():
+        return load_scene(path)
+    for candidate in list_static_scenes(directory):
+        if candidate.stem == name_or_path or candidate.name == name_or_path:
+            return load_scene(candidate)
+    names = ", ".join(p.stem for p in list_static_scenes(directory))
+    raise SceneError(f"{name_or_path}: <file>: no such scene file or static scene ({names})")
