@@ -39,7 +39,6 @@ from pydantic import (
 
 __all__ = [
     "STATIC_SCENES_DIR",
-    "Bounds",
     "FieldParams",
     "Goal",
     "Human",
@@ -56,6 +55,7 @@ __all__ = [
     "save_scene",
     "scene_json_schema",
     "scene_to_dict",
+    "write_json_schema",
 ]
 
 STATIC_SCENES_DIR = Path(__file__).resolve().parent.parent / "static_scenes"
@@ -79,7 +79,9 @@ Vec2 = tuple[Finite, Finite]
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True
+    )
 
 
 class FieldParams(_Frozen):
@@ -199,10 +201,6 @@ class Simulation(_Frozen):
     """Fixed step, s."""
 
 
-class Bounds(tuple[tuple[float, float], tuple[float, float]]):
-    """Not instantiated: documents that bounds are ``[[xmin, ymin], [xmax, ymax]]``."""
-
-
 class Scene(_Frozen):
     """One scene file. ``bounds`` is ``((xmin, ymin), (xmax, ymax))`` in scene units."""
 
@@ -230,7 +228,9 @@ class Scene(_Frozen):
                     f"robot.position: {self.robot.position} lies inside obstacles[{i}]"
                 )
             if self.human is not None and _inside(ob, self.human.position):
-                raise ValueError(f"human.position: {self.human.position} lies inside obstacles[{i}]")
+                raise ValueError(
+                    f"human.position: {self.human.position} lies inside obstacles[{i}]"
+                )
         return self
 
     @property
@@ -391,3 +391,13 @@ def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Sce
             return load_scene(candidate)
     names = ", ".join(p.stem for p in list_static_scenes(directory))
     raise SceneError(f"{name_or_path}: <file>: no such scene file or static scene ({names})")
+
+
+def write_json_schema(path: Path = STATIC_SCENES_DIR / "scene.schema.json") -> None:
+    """Regenerate ``static_scenes/scene.schema.json`` (``python -m qhcore.scene``)."""
+    path.write_text(json.dumps(scene_json_schema(), indent=2, sort_keys=True) + "\n",
+                    encoding="utf-8")
+
+
+if __name__ == "__main__":
+    write_json_schema()

@@ -1,0 +1,216 @@
+"""Scene files: the contract's keys, one-line errors, round trips and the JSON Schema."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from qhcore.scene import (
+    STATIC_SCENES_DIR,
+    Scene,
+    SceneError,
+    list_static_scenes,
+    load_scene,
+    parse_scene,
+    parse_scene_text,
+    resolve_scene,
+    save_scene,
+    scene_json_schema,
+)
+
+BASE = {"name": "t", "bounds": [[-1, -1], [1, 1]]}
+
+FULL_TOML = """
+name = "every key"
+description = "A *markdown* description."
+bounds = [[-2.0, -3.0], [4.0, 5.0]]
+
+[field]
+k_t = 0.5
+uniform_speed = 0.3
+uniform_angle_deg = 30.0
+
+[goal]
+position = [1.0, 4.0]
+model = "harmonic"
+k_g = 2.0
+k = 3.0
+radius = 0.1
+
+[[obstacles]]
+position = [0.0, 0.0]
+q = -0.5
+circulation = -1.0
+radius = 0.2
+shape = "square"
+
+[robot]
+model = "car"
+position = [0.0, -2.0]
+heading_deg = 45.0
+max_speed = 1.5
+sensor_range = 3.0
+wheelbase = 0.5
+track = 0.4
+wheel_radius = 0.1
+max_steer_deg = 30.0
+max_steer_rate_deg = 60.0
+
+[human]
+position = [2.0, 2.0]
+speed = 0.8
+waypoints = [[3.0, 3.0], [3.0, 4.0]]
+follow_distance = 1.5
+safety_distance = 0.5
+"""
+
+
+def scene(**extra: object) -> dict[str, object]:
+    return {**BASE, **extra}
+
+
+def test_every_contract_key_parses_from_toml() -> None:
+    s = parse_scene_text(FULL_TOML, "toml", "full.toml")
+    assert s.bounds == ((-2.0, -3.0), (4.0, 5.0))
+    assert (s.field.k_t, s.field.uniform_speed, s.field.uniform_angle_deg) == (0.5, 0.3, 30.0)
+    assert s.goal is not None and s.goal.model == "harmonic" and s.goal.k_g == 2.0
+    assert s.goal.k == 3.0 and s.goal.radius == 0.1
+    ob = s.obstacles[0]
+    assert (ob.q, ob.circulation, ob.radius, ob.shape) == (-0.5, -1.0, 0.2, "square")
+    r = s.robot
+    assert r is not None and r.model == "car"
+    assert (r.wheelbase, r.track, r.wheel_radius) == (0.5, 0.4, 0.1)
+    assert r.max_steer_rad == pytest.approx(math.radians(30.0))
+    assert r.heading_rad == pytest.approx(math.pi / 4)
+    h = s.human
+    assert h is not None and h.waypoints == ((3.0, 3.0), (3.0, 4.0))
+    assert (h.speed, h.follow_distance, h.safety_distance) == (0.8, 1.5, 0.5)
+
+
+def test_toml_and_json_take_the_same_keys(tmp_path: Path) -> None:
+    s = parse_scene_text(FULL_TOML, "toml", "full.toml")
+    path = tmp_path / "full.json"
+    save_scene(s, path)
+    again = load_scene(path)
+    assert again == s
+    assert json.loads(path.read_text())["obstacles"][0]["shape"] == "square"
+
+
+def test_scene_is_frozen() -> None:
+    s = parse_scene(scene(obstacles=[{"position": [0.5, 0.5]}]))
+    with pytest.raises(Exception, match="frozen"):
+        s.name = "other"  # type: ignore[misc]
+    edited = s.replace_obstacle(0, q=2.0)
+    assert edited.obstacles[0].q == 2.0 and s.obstacles[0].q == 1.0
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        (scene(colour="red"), "f.toml: colour: unknown key"),
+        (scene(obstacles=[{"position": [0, 0], "strength": 1}]),
+         "f.toml: obstacles[0].strength: unknown key"),
+        (scene(obstacles=[{"position": [0, "a"]}]), "f.toml: obstacles[0].position[1]: "),
+        (scene(obstacles=[{"position": [0, float("nan")]}]),
+         "f.toml: obstacles[0].position[1]: Input should be a finite number"),
+        (scene(field={"k_t": float("inf")}), "f.toml: field.k_t: Input should be a finite"),
+        (scene(goal={"position": [0, 0], "k": -1}), "f.toml: goal.k: Input should be greater"),
+        (scene(goal={"position": [0, 0], "model": "magic"}), "f.toml: goal.model: Input should"),
+        (scene(robot={"model": "car", "position": [0, 0]}),
+         "f.toml: robot.wheelbase: required for a car robot"),
+        (scene(goal={"position": [0.5, 0.5]}, obstacles=[{"position": [0.5, 0.5]}]),
+         "f.toml: goal.position: (0.5, 0.5) lies inside obstacles[0]"),
+        (scene(robot={"position": [0.52, 0.5]}, obstacles=[{"position": [0.5, 0.5]}]),
+         "f.toml: robot.position: (0.52, 0.5) lies inside obstacles[0]"),
+        (scene(human={"position": [0, 0], "follow_distance": 1, "safety_distance": 2}),
+         "f.toml: human.safety_distance: 2.0 must be below follow_distance 1.0"),
+        ({"name": "t", "bounds": [[1, 0], [1, 1]]}, "f.toml: bounds: need xmin < xmax"),
+        ({"bounds": [[0, 0], [1, 1]]}, "f.toml: name: Field required"),
+        (scene(robot={"position": [0, 0], "max_steer_deg": 95}),
+         "f.toml: robot.max_steer_deg: Input should be less than 90"),
+    ],
+)
+def test_errors_name_the_file_and_key_in_one_line(data: dict[str, object], expected: str) -> None:
+    with pytest.raises(SceneError) as err:
+        parse_scene(data, "f.toml")
+    message = str(err.value)
+    assert message.startswith(expected), message
+    assert "\n" not in message
+
+
+def test_square_obstacle_inside_test_uses_the_square() -> None:
+    # (0.54, 0.54) is outside a circle of radius 0.05 at (0.5, 0.5) but inside the square.
+    with pytest.raises(SceneError, match=r"goal\.position"):
+        parse_scene(scene(goal={"position": [0.54, 0.54]},
+                          obstacles=[{"position": [0.5, 0.5], "shape": "square"}]))
+    parse_scene(scene(goal={"position": [0.54, 0.54]}, obstacles=[{"position": [0.5, 0.5]}]))
+
+
+@pytest.mark.parametrize(
+    ("text", "fmt", "expected"),
+    [
+        ("name = ", "toml", "up.toml: <file>: invalid TOML"),
+        ("{", "json", "up.json: <file>: invalid JSON"),
+        ("[1, 2]", "json", "up.json: <scene>: expected a table of keys"),
+        (b"\xff\xfe", "toml", "up.toml: <file>: not UTF-8 text"),
+        ('{"name": "x", "bounds": [[0, 0], [1, 1]], "field": {"k_t": NaN}}', "json",
+         "up.json: field.k_t: Input should be a finite number"),
+    ],
+)
+def test_malformed_text_is_one_line(text: str | bytes, fmt: str, expected: str) -> None:
+    with pytest.raises(SceneError) as err:
+        parse_scene_text(text, fmt, "up." + fmt)  # type: ignore[arg-type]
+    assert str(err.value).startswith(expected) and "\n" not in str(err.value)
+
+
+def test_load_scene_errors_name_the_path(tmp_path: Path) -> None:
+    with pytest.raises(SceneError, match=r"missing\.toml: <file>: "):
+        load_scene(tmp_path / "missing.toml")
+    with pytest.raises(SceneError, match=r"scene\.yaml: <file>: expected a \.toml or \.json"):
+        load_scene(tmp_path / "scene.yaml")
+    with pytest.raises(SceneError, match="no such scene file or static scene"):
+        resolve_scene("no_such_scene")
+
+
+def test_static_scenes_all_load_and_describe_themselves() -> None:
+    paths = list_static_scenes()
+    assert len(paths) >= 5
+    for path in paths:
+        s = load_scene(path)
+        assert s.description.strip(), f"{path.name} has no description"
+        assert resolve_scene(path.stem) == s
+
+
+def test_static_toml_scenes_have_comments() -> None:
+    for path in list_static_scenes():
+        if path.suffix == ".toml":
+            assert any(line.lstrip().startswith("#") for line in path.read_text().splitlines()), (
+                f"{path.name}: hand-written scenes explain themselves with comments")
+
+
+def test_json_schema_file_is_in_sync() -> None:
+    on_disk = json.loads((STATIC_SCENES_DIR / "scene.schema.json").read_text())
+    assert on_disk == scene_json_schema(), "run: python -m qhcore.scene"
+
+
+def test_json_schema_forbids_unknown_keys_and_documents_units() -> None:
+    schema = scene_json_schema()
+    assert schema["additionalProperties"] is False
+    for name in ("Goal", "Obstacle", "Robot", "Human", "FieldParams"):
+        assert schema["$defs"][name]["additionalProperties"] is False
+    assert "units/s" in schema["$defs"]["Robot"]["properties"]["max_speed"]["description"]
+    assert set(schema["required"]) == {"name", "bounds"}
+    assert set(schema["properties"]) >= {"name", "description", "bounds", "field", "goal",
+                                         "obstacles", "robot", "human"}
+
+
+def test_with_updates_revalidates() -> None:
+    s = parse_scene(scene(goal={"position": [0.5, 0.5]}))
+    with pytest.raises(SceneError, match=r"goal\.position"):
+        s.with_updates(obstacles=[{"position": [0.5, 0.5]}])
+    moved = s.with_updates(goal={"position": [0.2, 0.2]})
+    assert isinstance(moved, Scene) and moved.goal is not None
+    assert moved.goal.position == (0.2, 0.2)
