@@ -147,6 +147,12 @@ class Robot(_Frozen):
     max_steer_deg: Annotated[float, Field(gt=0, lt=90)] | None = None
     max_steer_rate_deg: Positive | None = None
     """Steering-rate limit |w|, degrees/s."""
+    steer_gain: Positive = 4.0
+    """Car controller: steering-angle servo gain, 1/s (w = gain * (phi_ref - phi), clipped)."""
+    search_point: Vec2 | None = None
+    """Human runs: where the robot drives before it first sees the human, units.
+
+    None: the centre of the scene's bounds (see :mod:`qhcore.human`)."""
 
     @model_validator(mode="after")
     def _car_needs_geometry(self) -> Robot:
@@ -181,6 +187,16 @@ class Human(_Frozen):
     """Beyond this distance, units, the human attracts the robot."""
     safety_distance: Positive = 1.0
     """Inside this distance, units, the human repels the robot."""
+    attraction_gain: Positive = 1.0
+    """k_h of the human's quasi-harmonic attraction, units^2/s: beyond follow_distance the
+    command is k_h (1 - exp(-attraction_k rho^2)) / rho towards the human, rho = r - follow."""
+    attraction_k: Positive = 1.0
+    """Shape constant of that attraction, 1/units^2 (like the goal's k, eq. 5)."""
+    repulsion: Positive = 1.0
+    """q_h of the human's source inside safety_distance, units^2/s: the command there is
+    q_h (1/r - 1/safety_distance) away from the human (zero at the safety distance)."""
+    radius: NonNegative = 0.3
+    """Body radius for collisions with the robot, units."""
 
     @model_validator(mode="after")
     def _band(self) -> Human:
