@@ -1,0 +1,219 @@
+"""``qh-sandbox simulate`` and ``qh-sandbox basin``: headless runs of a scene's robot.
+
+``simulate SCENE [--duration S] [--dt S] [--k-t K] --json [--csv PATH]`` prints the
+contract's JSON document (``qhcore.sim.summary``) and writes one CSV row per step::
+
+    t,x,y,theta_rad,phi_rad,speed,human_x,human_y   (human_* empty without a human)
+
+``basin SCENE [--resolution N] [--duration S] [--dt S] [--k-t K] --json [--png PATH]``
+starts a robot at every node of an N x N grid over the bounds and prints the outcome per
+start (``outcome`` rows indexed [iy][ix], ``time`` likewise, ``counts``), and writes a PNG
+map (matplotlib if importable, else a small built-in PNG writer). Long runs draw a
+progress bar on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import struct
+import sys
+import zlib
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.main import UsageError, load_cli_scene
+from qhcore import sim
+from qhcore.scene import Scene
+
+# Colours (RGB) of the outcome map: index = outcome code (0 unused).
+OUTCOME_RGB = np.array([
+    [255, 255, 255],  # running (not used in a finished map)
+    [46, 160, 67],    # reached_goal: green
+    [240, 160, 30],   # stuck: orange
+    [210, 40, 40],    # collision (or a start inside an obstacle): red
+    [150, 150, 150],  # timeout: grey
+], dtype=np.uint8)
+PROGRESS_MIN_WORK = 2_000_000
+"""Robot-steps above which basin draws a progress bar."""
+
+
+def _scene_with_robot(name: str) -> Scene:
+    scene = load_cli_scene(name)
+    if scene.robot is None:
+        raise UsageError(f"{name}: robot: the scene has no [robot] to simulate")
+    return scene
+
+
+def _timing(scene: Scene, args: argparse.Namespace) -> tuple[float, float]:
+    duration = args.duration or (scene.simulation.duration if scene.simulation else 30.0)
+    dt = args.dt or (scene.simulation.dt if scene.simulation else 0.01)
+    if dt > duration:
+        raise UsageError(f"--dt: {dt} is longer than --duration {duration}")
+    if duration / dt > 10_000_000:
+        raise UsageError(f"--dt: {dt} gives more than 10^7 steps over {duration} s")
+    return duration, dt
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    scene = _scene_with_robot(args.scene)
+    duration, dt = _timing(scene, args)
+    world = sim.build_world(scene, k_t=args.k_t)
+    result = sim.simulate(world, duration, dt)
+    doc = sim.summary(world, result.final)
+    doc["duration"] = duration
+    doc["dt"] = dt
+    doc["steps"] = len(result.t) - 1
+    if args.csv:
+        try:
+            with open(args.csv, "w", newline="", encoding="utf-8") as fh:
+                _write_csv(fh, result)
+        except OSError as err:
+            raise UsageError(f"--csv: {args.csv}: {err.strerror or err}") from None
+        doc["csv"] = str(args.csv)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(_text_summary(doc))
+    return 0
+
+
+def _write_csv(fh: TextIO, result: sim.RunResult) -> None:
+    w = csv.writer(fh)
+    w.writerow(["t", "x", "y", "theta_rad", "phi_rad", "speed", "human_x", "human_y"])
+    for i in range(len(result.t)):
+        hx, hy = ("", "") if result.human is None else (
+            f"{result.human[i, 0]:.9g}", f"{result.human[i, 1]:.9g}")
+        x, y, th, ph = result.pose[i]
+        w.writerow([f"{result.t[i]:.6f}", f"{x:.9g}", f"{y:.9g}", f"{th:.9g}", f"{ph:.9g}",
+                    f"{result.speed[i]:.9g}", hx, hy])
+
+
+def _text_summary(doc: dict[str, Any]) -> str:
+    x, y = doc["final_position"]
+    line = (f"{doc['outcome']} at t = {doc['time']:.2f} s, final position ({x:.4f}, {y:.4f}), "
+            f"speed {doc['final_speed']:.4g}")
+    if doc.get("r_min") is not None:
+        line += f", R_min = {doc['r_min']:.3f}"
+    if doc["human"] is not None:
+        h = doc["human"]
+        line += (f"; human: first seen at {h['first_detection_time']} s, "
+                 f"band fraction {h['band_fraction']}")
+    return line
+
+
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, stream: TextIO, label: str) -> None:
+        self.stream = stream
+        self.label = label
+        self.last = -1
+
+    def __call__(self, fraction: float) -> None:
+        pct = int(100 * fraction)
+        if pct == self.last:
+            return
+        self.last = pct
+        n = pct // 4
+        self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (25 - n)}] {pct:3d}%")
+        if pct >= 100:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def run_basin(args: argparse.Namespace) -> int:
+    scene = _scene_with_robot(args.scene)
+    if not 2 <= args.resolution <= 1000:
+        raise UsageError(f"--resolution: must be between 2 and 1000, got {args.resolution}")
+    duration, dt = _timing(scene, args)
+    world = sim.build_world(scene, k_t=args.k_t)
+    work = args.resolution**2 * duration / dt
+    progress = _Progress(sys.stderr, "basin") if work >= PROGRESS_MIN_WORK else None
+    result = sim.basin_map(world, args.resolution, duration, dt, progress=progress)
+    if progress is not None and progress.last < 100:
+        progress(1.0)
+    doc: dict[str, Any] = {
+        "resolution": args.resolution,
+        "bounds": [list(b) for b in scene.bounds],
+        "duration": duration,
+        "dt": dt,
+        "k_t": world.field.k_t,
+        "xs": result.xs.tolist(),
+        "ys": result.ys.tolist(),
+        "counts": result.counts(),
+        "outcome_names": list(sim.STATUS_NAMES),
+        "outcome": [[sim.STATUS_NAMES[c] for c in row] for row in result.outcome.tolist()],
+        "time": [[round(t, 6) if math.isfinite(t) else None for t in row]
+                 for row in result.time.tolist()],
+    }
+    if args.png:
+        try:
+            doc["png_writer"] = write_outcome_png(Path(args.png), result)
+        except OSError as err:
+            raise UsageError(f"--png: {args.png}: {err.strerror or err}") from None
+        doc["png"] = str(args.png)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(", ".join(f"{k}: {v}" for k, v in doc["counts"].items()))
+    return 0
+
+
+def outcome_image(result: sim.BasinResult, scale: int | None = None) -> NDArray[np.uint8]:
+    """(H, W, 3) RGB image of the outcome map, y up (row 0 is the top), each cell a
+    ``scale x scale`` block (default: at least 400 px wide)."""
+    n = result.outcome.shape[1]
+    scale = scale or max(1, math.ceil(400 / n))
+    rgb = OUTCOME_RGB[np.clip(result.outcome, 0, len(OUTCOME_RGB) - 1)][::-1]
+    return np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
+
+
+def write_png_rgb(path: Path, rgb: NDArray[np.uint8]) -> None:
+    """Write an (H, W, 3) uint8 image as a PNG with zlib only (no matplotlib)."""
+    h, w, _ = rgb.shape
+    raw = np.concatenate([np.zeros((h, 1), np.uint8), rgb.reshape(h, w * 3)], axis=1)
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+           + chunk(b"IDAT", zlib.compress(raw.tobytes(), 9)) + chunk(b"IEND", b""))
+    path.write_bytes(png)
+
+
+def write_outcome_png(path: Path, result: sim.BasinResult, *,
+                      use_matplotlib: bool = True) -> str:
+    """Write the outcome map; returns ``"matplotlib"`` or ``"builtin"`` (the writer used)."""
+    if use_matplotlib:
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            from matplotlib import pyplot as plt
+            from matplotlib.colors import ListedColormap
+            from matplotlib.patches import Patch
+        except ImportError:
+            pass
+        else:
+            fig, ax = plt.subplots(figsize=(6, 6), dpi=100)
+            cmap = ListedColormap(OUTCOME_RGB / 255.0)
+            xs, ys = result.xs, result.ys
+            ax.imshow(result.outcome, origin="lower", cmap=cmap, vmin=-0.5, vmax=4.5,
+                      extent=(xs[0], xs[-1], ys[0], ys[-1]), interpolation="nearest")
+            ax.set_xlabel("x")
+            ax.set_ylabel("y")
+            ax.set_title("outcome by start position")
+            ax.legend(handles=[Patch(color=OUTCOME_RGB[c] / 255.0, label=sim.STATUS_NAMES[c])
+                               for c in range(1, 5)], loc="upper right", fontsize=8)
+            fig.savefig(path)
+            plt.close(fig)
+            return "matplotlib"
+    write_png_rgb(path, outcome_image(result))
+    return "builtin"
