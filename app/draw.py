@@ -1,0 +1,303 @@
+"""Drawing: one function per layer, each replacing its own scene nodes.
+
+Callers (the loop) pass already-computed arrays; nothing here computes the field except
+cheap heights of single objects. Node names: ``/field/*`` surface, streamlines, arrows;
+``/critical`` markers and labels; ``/inspect`` the close-up; ``/objects`` obstacles, goal,
+human, robot start; ``/robot`` the simulated robot, trail and sensor circle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from app.analysis import CriticalPoint
+from app.simulation import Pose
+from app.surface import HeightMap, SurfaceMesh, colormap, surface_glb
+from qhcore.field import CompiledField
+from qhcore.scene import Robot, Scene
+
+KIND_RGB: dict[str, tuple[int, int, int]] = {
+    "saddle": (230, 60, 60),
+    "stable node": (40, 160, 255),
+    "unstable node": (255, 150, 0),
+    "stable focus": (40, 200, 200),
+    "unstable focus": (255, 100, 200),
+    "center": (255, 255, 255),
+    "degenerate": (160, 160, 160),
+}
+
+
+@dataclass
+class FieldNodes:
+    """Handles of the field layer; the bytes sent for the last update (for the benchmark)."""
+
+    surface: viser.GlbHandle | None = None
+    streamlines: viser.LineSegmentsHandle | None = None
+    arrows: viser.SceneNodeHandle | None = None
+    bytes_last: int = 0
+
+
+def _quat_z(angle: float) -> tuple[float, float, float, float]:
+    """wxyz of a rotation by ``angle`` rad about +z."""
+    return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
+
+
+def draw_surface(api: viser.SceneApi, nodes: FieldNodes, mesh: SurfaceMesh,
+                 visible: bool) -> int:
+    """Replace the height surface; returns the GLB size, bytes."""
+    glb = surface_glb(mesh)
+    nodes.surface = api.add_glb("/field/surface", glb, visible=visible,
+                                cast_shadow=False, receive_shadow=False)
+    return len(glb)
+
+
+def draw_streamlines(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField,
+                     hm: HeightMap, seg: NDArray[np.float64], sp: NDArray[np.float64],
+                     visible: bool, extent: float) -> int:
+    """One line-segments node for every streamline, lifted onto the surface, coloured by
+    log speed. Returns the payload size (points + colours), bytes."""
+    if len(seg) == 0 or not visible:
+        if nodes.streamlines is not None:
+            nodes.streamlines.visible = False
+        return 0
+    z = hm.z_at(field, seg.astype(np.float32)) + np.float32(0.004 * extent)
+    pts = np.concatenate([seg.astype(np.float32), z[..., None]], axis=-1)
+    ls = np.log10(np.maximum(sp, 1e-9))
+    lo, hi = np.percentile(ls, (5, 95))
+    t = (ls - lo) / max(hi - lo, 1e-9)
+    # a warm map so lines stand out on the viridis surface: dark red (slow) -> yellow (fast)
+    rgb = np.empty((*t.shape, 3), dtype=np.uint8)
+    tc = np.clip(t, 0, 1)
+    rgb[..., 0] = (150 + 105 * tc).astype(np.uint8)
+    rgb[..., 1] = (20 + 220 * tc).astype(np.uint8)
+    rgb[..., 2] = (20 + 60 * (1 - tc)).astype(np.uint8)
+    nodes.streamlines = api.add_line_segments(
+        "/field/streamlines", pts, rgb, thickness=1.5, thickness_units="screen")
+    return pts.nbytes + rgb.nbytes
+
+
+def draw_arrows(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField, hm: HeightMap,
+                scene: Scene, visible: bool) -> None:
+    """Arrows of the robot's command field (direction, length ~ log speed) on a coarse grid."""
+    if not visible:
+        if nodes.arrows is not None:
+            nodes.arrows.visible = False
+        return
+    from qhcore.field import grid_points, inside_obstacles, velocity
+
+    _, _, pts = grid_points(scene.bounds, 18, 18, np.float64)
+    pts = pts.reshape(-1, 2)
+    pts = pts[~inside_obstacles(field, pts)]
+    v = velocity(field, pts)
+    sp = np.linalg.norm(v, axis=1)
+    u = v / np.maximum(sp, 1e-12)[:, None]
+    length = 0.035 * scene.extent
+    end = pts + u * length
+    z0 = hm.z_at(field, pts) + 0.01 * scene.extent
+    seg = np.stack([np.c_[pts, z0], np.c_[end, z0]], 1).astype(np.float32)
+    t = np.clip((np.log10(np.maximum(sp, 1e-9)) + 2) / 3, 0, 1)
+    col = colormap(1 - t)
+    nodes.arrows = api.add_arrows("/field/arrows", seg, col,
+                                  shaft_radius=0.002 * scene.extent,
+                                  head_radius=0.006 * scene.extent,
+                                  head_length=0.012 * scene.extent)
+
+
+def draw_critical(api: viser.SceneApi, points: list[CriticalPoint], field: CompiledField,
+                  hm: HeightMap, extent: float) -> None:
+    """A marker and a label (kind and coordinates) per critical point."""
+    api.add_frame("/critical", show_axes=False)
+    if not points:
+        return
+    xy = np.array([c.position for c in points], dtype=np.float64)
+    z = hm.z_at(field, xy) + 0.01 * extent
+    for i, (c, zi) in enumerate(zip(points, z, strict=True)):
+        pos = (c.position[0], c.position[1], float(zi))
+        api.add_icosphere(f"/critical/p{i}", radius=0.012 * extent,
+                          color=KIND_RGB.get(c.kind, (200, 200, 200)), position=pos,
+                          subdivisions=2)
+        api.add_label(f"/critical/p{i}/label", f"{i}: {c.kind} ({c.position[0]:.5f}, "
+                      f"{c.position[1]:.5f})", position=(0.0, 0.0, 0.03 * extent),
+                      font_screen_scale=0.7, anchor="bottom-center")
+
+
+def critical_markdown(points: list[CriticalPoint]) -> str:
+    if not points:
+        return "_No critical point inside the bounds._"
+    rows = ["| # | kind | x | y |", "|---|---|---|---|"]
+    rows += [f"| {i} | {c.kind} | {c.position[0]:.6f} | {c.position[1]:.6f} |"
+             for i, c in enumerate(points)]
+    return "\n".join(rows)
+
+
+def draw_inspect(api: viser.SceneApi, local: SurfaceMesh | None, point: CriticalPoint | None,
+                 base_z: float, half_width: float) -> None:
+    """The close-up: a fine log-speed surface around the point, or nothing."""
+    if local is None or point is None:
+        api.add_frame("/inspect", show_axes=False, visible=False)
+        return
+    api.add_frame("/inspect", show_axes=False, position=(0.0, 0.0, base_z))
+    api.add_glb("/inspect/surface", surface_glb(local),
+                cast_shadow=False, receive_shadow=False)
+    top = float(local.vertices[:, 2].max()) if len(local.vertices) else 0.0
+    zmin = float(local.vertices[:, 2].min()) if len(local.vertices) else 0.0
+    api.add_icosphere("/inspect/point", radius=0.03 * half_width,
+                      color=KIND_RGB.get(point.kind, (200, 200, 200)),
+                      position=(point.position[0], point.position[1], zmin))
+    api.add_label("/inspect/label", f"{point.kind} at ({point.position[0]:.6f}, "
+                  f"{point.position[1]:.6f})",
+                  position=(point.position[0], point.position[1], top + 0.1 * half_width),
+                  anchor="bottom-center")
+    # the symmetry axis x = 0 (the paper's Fig. 3 saddle sits 0.0025 off it)
+    y0, y1 = point.position[1] - half_width, point.position[1] + half_width
+    if abs(point.position[0]) < half_width:
+        api.add_line_segments("/inspect/axis", np.array([[[0, y0, zmin], [0, y1, zmin]]],
+                              dtype=np.float32), (255, 255, 255), thickness=1.5,
+                              thickness_units="screen")
+
+
+def _circle(cx: float, cy: float, r: float, z: float, n: int = 64) -> NDArray[np.float32]:
+    a = np.linspace(0, 2 * np.pi, n + 1)
+    p = np.c_[cx + r * np.cos(a), cy + r * np.sin(a), np.full(n + 1, z)]
+    return np.stack([p[:-1], p[1:]], 1).astype(np.float32)
+
+
+def _octahedron(r: float, h: float) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+    v = np.array([[r, 0, 0], [0, r, 0], [-r, 0, 0], [0, -r, 0], [0, 0, h], [0, 0, -h]],
+                 dtype=np.float32)
+    f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4],
+                  [1, 0, 5], [2, 1, 5], [3, 2, 5], [0, 3, 5]], dtype=np.uint32)
+    return v, f
+
+
+def draw_objects(api: viser.SceneApi, scene: Scene, field: CompiledField, hm: HeightMap,
+                 style: str, selected: int | None) -> None:
+    """Obstacles (black squares as in the paper, or cylinders), goal, human, robot start."""
+    ext = scene.extent
+    api.add_frame("/objects", show_axes=False)
+    top = hm.z(np.array([hm.hi], dtype=np.float32))[0]
+    for i, ob in enumerate(scene.obstacles):
+        r = max(ob.radius, 0.005 * ext)
+        h = 0.03 * ext
+        colour = (200, 120, 0) if i == selected else (15, 15, 15)
+        pos = (ob.position[0], ob.position[1], float(top) + h / 2)
+        if style == "cylinder" or ob.shape == "circle":
+            api.add_cylinder(f"/objects/obstacle_{i}", radius=r, height=h, color=colour,
+                             position=pos)
+        else:
+            api.add_box(f"/objects/obstacle_{i}", color=colour, dimensions=(2 * r, 2 * r, h),
+                        position=pos)
+    if scene.goal is not None:
+        gx, gy = scene.goal.position
+        gz = float(hm.z_at(field, np.array([[gx, gy]], dtype=np.float64))[0])
+        v, f = _octahedron(0.025 * ext, 0.035 * ext)
+        api.add_mesh_simple("/objects/goal", v, f, color=(255, 215, 0), flat_shading=True,
+                            position=(gx, gy, gz + 0.035 * ext))
+        api.add_line_segments("/objects/goal_circle",
+                              _circle(gx, gy, scene.goal.radius, gz + 0.005 * ext),
+                              (255, 215, 0), thickness=2.0, thickness_units="screen")
+    if scene.human is not None:
+        hx, hy = scene.human.position
+        hz = float(hm.z_at(field, np.array([[hx, hy]], dtype=np.float64))[0])
+        api.add_cylinder("/objects/human", radius=0.015 * ext, height=0.05 * ext,
+                         color=(30, 200, 80), position=(hx, hy, hz + 0.025 * ext))
+        way = np.array([scene.human.position, *scene.human.waypoints], dtype=np.float64)
+        if len(way) > 1:
+            wz = hm.z_at(field, way) + 0.006 * ext
+            p = np.c_[way, wz].astype(np.float32)
+            api.add_line_segments("/objects/human_path", np.stack([p[:-1], p[1:]], 1),
+                                  (30, 200, 80), thickness=2.0, thickness_units="screen")
+        api.add_line_segments("/objects/human_follow", _circle(
+            hx, hy, scene.human.follow_distance, hz + 0.004 * ext), (30, 200, 80),
+            thickness=1.0, thickness_units="screen")
+        api.add_line_segments("/objects/human_safety", _circle(
+            hx, hy, scene.human.safety_distance, hz + 0.004 * ext), (230, 60, 60),
+            thickness=1.0, thickness_units="screen")
+    if scene.robot is not None:
+        rx, ry = scene.robot.position
+        rz = float(hm.z_at(field, np.array([[rx, ry]], dtype=np.float64))[0])
+        api.add_icosphere("/objects/robot_start", radius=0.01 * ext, color=(120, 120, 255),
+                          position=(rx, ry, rz + 0.005 * ext), opacity=0.6)
+
+
+@dataclass
+class RobotNodes:
+    frame: viser.FrameHandle | None = None
+    front_left: viser.SceneNodeHandle | None = None
+    front_right: viser.SceneNodeHandle | None = None
+    model: str = ""
+    extras: list[viser.SceneNodeHandle] = field(default_factory=list)
+
+
+def build_robot(api: viser.SceneApi, nodes: RobotNodes, robot: Robot | None,
+                extent: float) -> None:
+    """(Re)create the robot's body: a disc with an arrowhead, or a car with four wheels."""
+    if robot is None:
+        api.add_frame("/robot", show_axes=False, visible=False)
+        nodes.frame = None
+        return
+    nodes.frame = api.add_frame("/robot", show_axes=False)
+    nodes.model = robot.model
+    if robot.model == "holonomic":
+        r = max(robot.radius, 0.02 * extent)
+        api.add_cylinder("/robot/body", radius=r, height=0.2 * r, color=(60, 90, 255),
+                         position=(0.0, 0.0, 0.1 * r))
+        tri = np.array([[1.9 * r, 0, 0.25 * r], [0.6 * r, 0.7 * r, 0.25 * r],
+                        [0.6 * r, -0.7 * r, 0.25 * r]], dtype=np.float32)
+        api.add_mesh_simple("/robot/arrow", tri, np.array([[0, 1, 2]], dtype=np.uint32),
+                            color=(255, 255, 255), side="double")
+        nodes.front_left = nodes.front_right = None
+        return
+    # car: reference point (x, y) is the front-wheel centre (eq. 6); body extends backwards
+    l = float(robot.wheelbase or 1.0)
+    d = float(robot.track or 0.5)
+    wr = float(robot.wheel_radius or 0.1)
+    api.add_box("/robot/body", color=(60, 90, 255), dimensions=(1.3 * l, 0.8 * d, 0.3 * wr),
+                position=(-0.5 * l, 0.0, 1.2 * wr))
+    wheel = (2 * wr, 0.4 * wr, 2 * wr)
+    for name, x, y in (("rear_left", -l, d / 2), ("rear_right", -l, -d / 2)):
+        api.add_box(f"/robot/{name}", color=(20, 20, 20), dimensions=wheel,
+                    position=(x, y, wr))
+    nodes.front_left = api.add_box("/robot/front_left", color=(20, 20, 20),
+                                   dimensions=wheel, position=(0.0, d / 2, wr))
+    nodes.front_right = api.add_box("/robot/front_right", color=(20, 20, 20),
+                                    dimensions=wheel, position=(0.0, -d / 2, wr))
+    tri = np.array([[0.6 * l, 0, 1.5 * wr], [0.2 * l, 0.25 * d, 1.5 * wr],
+                    [0.2 * l, -0.25 * d, 1.5 * wr]], dtype=np.float32)
+    api.add_mesh_simple("/robot/arrow", tri, np.array([[0, 1, 2]], dtype=np.uint32),
+                        color=(255, 255, 255), side="double")
+
+
+def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
+               robot: Robot | None, trail: NDArray[np.float64], trail_z: NDArray[np.float32],
+               human: tuple[float, float] | None, human_z: float, extent: float) -> None:
+    """Move the robot, turn its front wheels by phi, redraw trail and sensor circle."""
+    if robot is None or nodes.frame is None:
+        return
+    nodes.frame.position = (pose.x, pose.y, z)
+    nodes.frame.wxyz = _quat_z(pose.theta)
+    if nodes.front_left is not None and nodes.front_right is not None:
+        nodes.front_left.wxyz = nodes.front_right.wxyz = _quat_z(pose.phi)
+    if len(trail) > 1:
+        p = np.c_[trail, trail_z].astype(np.float32)
+        api.add_line_segments("/robot_trail", np.stack([p[:-1], p[1:]], 1), (60, 90, 255),
+                              thickness=2.5, thickness_units="screen")
+    if robot.sensor_range is not None:
+        rng = robot.sensor_range
+        circ = _circle(pose.x, pose.y, rng, z + 0.003 * extent, 96)
+        a = np.linspace(0, 2 * np.pi, 12, endpoint=False) + pose.theta
+        c = np.array([pose.x, pose.y, z + 0.003 * extent], dtype=np.float32)
+        rad = np.stack([np.broadcast_to(c, (12, 3)), np.c_[
+            pose.x + rng * np.cos(a), pose.y + rng * np.sin(a),
+            np.full(12, c[2])]], 1).astype(np.float32)
+        api.add_line_segments("/robot_sensor", np.concatenate([circ, rad]), (120, 140, 255),
+                              thickness=1.0, thickness_units="screen")
+    if human is not None:
+        api.add_cylinder("/objects/human", radius=0.015 * extent, height=0.05 * extent,
+                         color=(30, 200, 80),
+                         position=(human[0], human[1], human_z + 0.025 * extent))

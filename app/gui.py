@@ -1,0 +1,418 @@
+"""The sandbox's control panel: typed GUI handles and callbacks that only record intent.
+
+Every callback ignores events without a client (``event.client is None``): those come from
+the loop writing values back into the panel (after a scene load), not from a user.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+import viser.uplot
+
+from app.state import SandboxState
+from qhcore.scene import (
+    Scene,
+    SceneError,
+    list_static_scenes,
+    parse_scene_text,
+    resolve_scene,
+)
+
+SurfaceLabel = {"Phi (potential)": "phi", "log10 speed |v|": "log_speed"}
+
+
+@dataclass
+class PlotHandles:
+    speed: viser.GuiUplotHandle
+    steer: viser.GuiUplotHandle
+    distance: viser.GuiUplotHandle
+
+
+@dataclass
+class GuiHandles:
+    """Every input and output of the panel, typed (viser's examples style)."""
+
+    # scene
+    scene_select: viser.GuiDropdownHandle[str]
+    description: viser.GuiMarkdownHandle
+    upload: viser.GuiUploadButtonHandle
+    download: viser.GuiButtonHandle
+    message: viser.GuiMarkdownHandle
+    # field
+    k_t: viser.GuiSliderHandle[float]
+    k_g: viser.GuiSliderHandle[float]
+    k: viser.GuiSliderHandle[float]
+    uniform_speed: viser.GuiSliderHandle[float]
+    uniform_angle_deg: viser.GuiSliderHandle[float]
+    # view
+    surface: viser.GuiDropdownHandle[str]
+    height_scale: viser.GuiSliderHandle[float]
+    legend: viser.GuiHtmlHandle
+    show_streamlines: viser.GuiCheckboxHandle
+    density: viser.GuiSliderHandle[int]
+    show_arrows: viser.GuiCheckboxHandle
+    obstacle_style: viser.GuiDropdownHandle[str]
+    # obstacles
+    obstacle_select: viser.GuiDropdownHandle[str]
+    ob_q: viser.GuiNumberHandle[float]
+    ob_circulation: viser.GuiNumberHandle[float]
+    ob_radius: viser.GuiNumberHandle[float]
+    ob_shape: viser.GuiDropdownHandle[str]
+    ob_add: viser.GuiButtonHandle
+    ob_remove: viser.GuiButtonHandle
+    # critical points
+    critical_list: viser.GuiMarkdownHandle
+    critical_select: viser.GuiDropdownHandle[str]
+    inspect: viser.GuiButtonHandle
+    overview: viser.GuiButtonHandle
+    # robot and human
+    max_speed: viser.GuiSliderHandle[float]
+    sensor_range: viser.GuiSliderHandle[float]
+    human_speed: viser.GuiSliderHandle[float]
+    follow_distance: viser.GuiSliderHandle[float]
+    safety_distance: viser.GuiSliderHandle[float]
+    # simulation
+    play: viser.GuiButtonHandle
+    pause: viser.GuiButtonHandle
+    step: viser.GuiButtonHandle
+    reset: viser.GuiButtonHandle
+    time_scale: viser.GuiSliderHandle[float]
+    banner: viser.GuiMarkdownHandle
+    sim_status: viser.GuiMarkdownHandle
+    plots: PlotHandles
+
+
+def scene_options() -> dict[str, Path]:
+    """Static scene stem -> path."""
+    return {p.stem: p for p in list_static_scenes()}
+
+
+def _empty_plot(gui: viser.GuiApi, title: str, label: str, colour: str) -> viser.GuiUplotHandle:
+    t = np.zeros(2)
+    return gui.add_uplot(
+        data=(t, np.zeros(2)),
+        series=(viser.uplot.Series(label="t, s"),
+                viser.uplot.Series(label=label, stroke=colour, width=2)),
+        title=title, aspect=2.0,
+        scales={"x": viser.uplot.Scale(time=False, auto=True)},
+    )
+
+
+def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
+    """Create the panel for a scene (values are synced later by :func:`sync_gui`)."""
+    options = scene_options()
+    keys = list(options)
+    if scene_key not in keys:
+        keys.insert(0, scene_key)
+    tabs = gui.add_tab_group()
+    with tabs.add_tab("Scene", viser.Icon.MAP):
+        scene_select = gui.add_dropdown("Scene", tuple(keys), initial_value=scene_key)
+        description = gui.add_markdown("")
+        upload = gui.add_upload_button("Upload scene (.toml/.json)", icon=viser.Icon.UPLOAD,
+                                       mime_type="*/*")
+        download = gui.add_button("Download scene (.json)", icon=viser.Icon.DOWNLOAD)
+        message = gui.add_markdown("")
+        with gui.add_folder("Obstacles"):
+            obstacle_select = gui.add_dropdown("Selected", ("-",), initial_value="-")
+            ob_q = gui.add_number("q (source)", 0.2, min=-100.0, max=100.0, step=0.01)
+            ob_circulation = gui.add_number("circulation c", 1.0, min=-100.0, max=100.0,
+                                            step=0.1)
+            ob_radius = gui.add_number("radius", 0.05, min=0.0, max=1000.0, step=0.01)
+            ob_shape = gui.add_dropdown("shape", ("square", "circle"), initial_value="square")
+            ob_add = gui.add_button("Add obstacle", icon=viser.Icon.PLUS)
+            ob_remove = gui.add_button("Remove selected", icon=viser.Icon.TRASH)
+    with tabs.add_tab("Field", viser.Icon.WAVE_SINE):
+        k_t = gui.add_slider("k_t (vortex)", -5.0, 5.0, 0.01, 0.0)
+        k_g = gui.add_slider("k_g (goal)", 0.01, 10.0, 0.01, 1.0)
+        k = gui.add_slider("k (goal shape)", 0.1, 50.0, 0.1, 1.0)
+        uniform_speed = gui.add_slider("U (uniform)", 0.0, 5.0, 0.01, 0.0)
+        uniform_angle_deg = gui.add_slider("U angle, deg", -180.0, 180.0, 1.0, 0.0)
+        with gui.add_folder("View"):
+            surface = gui.add_dropdown("Surface", tuple(SurfaceLabel),
+                                       initial_value="Phi (potential)")
+            height_scale = gui.add_slider("Height scale", 0.0, 4.0, 0.05, 1.0)
+            legend = gui.add_html("")
+            show_streamlines = gui.add_checkbox("Streamlines", True)
+            density = gui.add_slider("Streamline density", 4, 30, 1, 10)
+            show_arrows = gui.add_checkbox("Command arrows", False)
+            obstacle_style = gui.add_dropdown("Obstacles drawn as", ("paper", "cylinder"),
+                                              initial_value="paper")
+        with gui.add_folder("Critical points"):
+            critical_list = gui.add_markdown("")
+            critical_select = gui.add_dropdown("Point", ("-",), initial_value="-")
+            inspect = gui.add_button("Inspect (fly + close-up)", icon=viser.Icon.ZOOM_IN)
+            overview = gui.add_button("Back to overview", icon=viser.Icon.ZOOM_OUT)
+    with tabs.add_tab("Robot", viser.Icon.ROBOT):
+        play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+        pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+        step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT)
+        reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
+        time_scale = gui.add_slider("Time scale", 0.1, 10.0, 0.1, 1.0)
+        banner = gui.add_markdown("")
+        sim_status = gui.add_markdown("")
+        max_speed = gui.add_slider("Robot max speed", 0.01, 10.0, 0.01, 1.0)
+        sensor_range = gui.add_slider("Sensor range", 0.01, 10.0, 0.01, 1.0)
+        human_speed = gui.add_slider("Human speed", 0.0, 5.0, 0.01, 1.0)
+        follow_distance = gui.add_slider("Follow distance", 0.02, 10.0, 0.01, 2.0)
+        safety_distance = gui.add_slider("Safety distance", 0.01, 10.0, 0.01, 1.0)
+        with gui.add_folder("Plots", expand_by_default=True):
+            plots = PlotHandles(
+                speed=_empty_plot(gui, "speed", "|v|, units/s", "#1f77b4"),
+                steer=_empty_plot(gui, "steering angle", "phi, deg", "#d62728"),
+                distance=_empty_plot(gui, "distance to human", "d, units", "#2ca02c"),
+            )
+    return GuiHandles(
+        scene_select=scene_select, description=description, upload=upload,
+        download=download, message=message, k_t=k_t, k_g=k_g, k=k,
+        uniform_speed=uniform_speed, uniform_angle_deg=uniform_angle_deg, surface=surface,
+        height_scale=height_scale, legend=legend, show_streamlines=show_streamlines,
+        density=density, show_arrows=show_arrows, obstacle_style=obstacle_style,
+        obstacle_select=obstacle_select, ob_q=ob_q, ob_circulation=ob_circulation,
+        ob_radius=ob_radius, ob_shape=ob_shape, ob_add=ob_add, ob_remove=ob_remove,
+        critical_list=critical_list, critical_select=critical_select, inspect=inspect,
+        overview=overview, max_speed=max_speed, sensor_range=sensor_range,
+        human_speed=human_speed, follow_distance=follow_distance,
+        safety_distance=safety_distance, play=play, pause=pause, step=step, reset=reset,
+        time_scale=time_scale, banner=banner, sim_status=sim_status, plots=plots,
+    )
+
+
+# -- scene edits (pure: Scene -> Scene; the state applies them and reports SceneError) -------
+
+def _set_field(key: str, value: float) -> Callable[[Scene], Scene]:
+    def edit(s: Scene) -> Scene:
+        return s.with_updates(field=s.field.model_copy(update={key: value}))
+    return edit
+
+
+def _set_section(section: str, key: str, value: float) -> Callable[[Scene], Scene]:
+    def edit(s: Scene) -> Scene:
+        part = getattr(s, section)
+        if part is None:
+            raise SceneError(f"<edit>: {section}: this scene has no {section}")
+        data = part.model_dump(mode="python")
+        data[key] = value
+        return s.with_updates(**{section: data})
+    return edit
+
+
+def _clamp(value: float, lo: float, hi: float, name: str) -> float:
+    """Clamp a typed value; non-finite input raises a clear error for the panel."""
+    if not math.isfinite(value):
+        raise SceneError(f"<edit>: {name}: must be a finite number")
+    return min(max(value, lo), hi)
+
+
+def connect(h: GuiHandles, state: SandboxState) -> None:
+    """Attach callbacks: each records an intent in the state and returns at once."""
+
+    def user(fn: Callable[[Any], object]) -> Callable[[viser.GuiEvent[Any]], None]:
+        def cb(event: viser.GuiEvent[Any]) -> None:
+            if event.client is None:  # a value written back by the loop
+                return
+            fn(event.target.value)
+        return cb
+
+    def section_edit(section: str, key: str) -> Callable[[Any], object]:
+        def apply(v: Any) -> object:
+            if section == "field":
+                return state.edit_scene(_set_field(key, float(v)))
+            return state.edit_scene(_set_section(section, key, float(v)))
+        return apply
+
+    for section, key, handle in (
+        ("field", "k_t", h.k_t), ("field", "uniform_speed", h.uniform_speed),
+        ("field", "uniform_angle_deg", h.uniform_angle_deg),
+        ("goal", "k_g", h.k_g), ("goal", "k", h.k),
+        ("robot", "max_speed", h.max_speed), ("robot", "sensor_range", h.sensor_range),
+        ("human", "speed", h.human_speed), ("human", "follow_distance", h.follow_distance),
+        ("human", "safety_distance", h.safety_distance),
+    ):
+        handle.on_update(user(section_edit(section, key)))
+
+    h.surface.on_update(user(lambda v: state.set_view(surface=SurfaceLabel[v])))
+    h.height_scale.on_update(user(lambda v: state.set_view(height_scale=float(v))))
+    h.show_streamlines.on_update(user(lambda v: state.set_view(show_streamlines=bool(v))))
+    h.density.on_update(user(lambda v: state.set_view(streamline_density=int(v))))
+    h.show_arrows.on_update(user(lambda v: state.set_view(show_arrows=bool(v))))
+    h.obstacle_style.on_update(user(lambda v: state.set_view(obstacle_style=v)))
+
+    def on_select(v: str) -> None:
+        state.select(None if v == "-" else int(v.split(":")[0]))
+    h.obstacle_select.on_update(user(on_select))
+
+    def edit_selected(key: str, lo: float, hi: float) -> Callable[[Any], None]:
+        def apply(v: Any) -> None:
+            i = state.selected
+            if i is None:
+                return
+            value = v if key == "shape" else _clamp(float(v), lo, hi, key)
+            state.edit_scene(lambda s: s.replace_obstacle(i, **{key: value}), "gizmos")
+        return apply
+    h.ob_q.on_update(user(edit_selected("q", -100.0, 100.0)))
+    h.ob_circulation.on_update(user(edit_selected("circulation", -100.0, 100.0)))
+    h.ob_radius.on_update(user(edit_selected("radius", 0.0, 1000.0)))
+    h.ob_shape.on_update(user(edit_selected("shape", 0.0, 0.0)))
+
+    @h.ob_add.on_click
+    def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        def add(s: Scene) -> Scene:
+            (x0, y0), (x1, y1) = s.bounds
+            # a free spot near the centre of the view, right of the middle
+            pos = (x0 + 0.7 * (x1 - x0), y0 + 0.5 * (y1 - y0))
+            proto = s.obstacles[-1].model_dump() if s.obstacles else {
+                "q": 0.2, "circulation": 1.0, "radius": 0.02 * s.extent, "shape": "square"}
+            proto["position"] = pos
+            return s.with_updates(obstacles=[*s.obstacles, proto])
+        if state.edit_scene(add, "gizmos"):
+            state.select(len(state.scene.obstacles) - 1)
+
+    @h.ob_remove.on_click
+    def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        i = state.selected
+        if i is None:
+            state.set_message("Select an obstacle to remove first.")
+            return
+        if state.edit_scene(lambda s: s.with_updates(
+                obstacles=[o for j, o in enumerate(s.obstacles) if j != i]), "gizmos"):
+            n = len(state.scene.obstacles)
+            state.select(min(i, n - 1) if n else None)
+
+    def on_scene(v: str) -> None:
+        try:
+            scene = resolve_scene(v)
+        except SceneError as err:
+            state.set_message(str(err))
+            return
+        state.load_scene(scene)
+    h.scene_select.on_update(user(lambda v: on_scene(v)))
+
+    @h.upload.on_upload
+    def _(event: viser.GuiEvent[viser.GuiUploadButtonHandle]) -> None:
+        f = event.target.value
+        name = Path(f.name).name or "upload"
+        suffix = Path(name).suffix.lower()
+        if suffix not in (".toml", ".json"):
+            state.set_message(f"**Upload rejected:** {name}: expected a .toml or .json scene "
+                              "file; the current scene is kept.")
+            return
+        try:
+            scene = parse_scene_text(f.content, "toml" if suffix == ".toml" else "json", name)
+        except SceneError as err:
+            state.set_message(f"**Upload rejected:** {err}; the current scene is kept.")
+            return
+        state.load_scene(scene)
+        state.set_message(f"Loaded **{name}**.")
+
+    @h.download.on_click
+    def _(event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        import json
+
+        from qhcore.scene import scene_to_dict
+
+        client = event.client
+        if client is None:
+            return
+        scene = state.scene
+        text = json.dumps(scene_to_dict(scene), indent=2) + "\n"
+        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scene.name)[:60]
+        client.send_file_download(f"{safe or 'scene'}.json", text.encode("utf-8"))
+
+    h.critical_select.on_update(user(lambda v: None))
+
+    @h.inspect.on_click
+    def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        v = h.critical_select.value
+        state.inspect(None if v == "-" else int(v.split(":")[0]))
+
+    @h.overview.on_click
+    def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+        state.inspect(None)
+
+    h.play.on_click(lambda _: state.control_sim(playing=True))
+    h.pause.on_click(lambda _: state.control_sim(playing=False))
+    h.step.on_click(lambda _: state.control_sim(step=True))
+    h.reset.on_click(lambda _: state.control_sim(reset=True))
+    h.time_scale.on_update(user(lambda v: state.control_sim(time_scale=float(v))))
+
+
+def _put(handle: Any, value: object) -> None:
+    """Write a handle's value (viser's typed setter confuses mypy: "read-only")."""
+    handle.value = value
+
+
+def _set_slider(handle: viser.GuiSliderHandle[float], value: float, hi: float) -> None:
+    handle.max = max(float(handle.max), hi)
+    _put(handle, min(max(value, float(handle.min)), float(handle.max)))
+
+
+def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
+    """Write the scene's values into the panel (the loop calls this after a load)."""
+    if scene_key is not None and scene_key in h.scene_select.options:
+        _put(h.scene_select, scene_key)
+    h.description.content = f"### {scene.name}\n\n{scene.description.strip()}"
+    ext = scene.extent
+    _set_slider(h.k_t, scene.field.k_t, 5.0)
+    _set_slider(h.uniform_speed, scene.field.uniform_speed, 5.0)
+    angle = float(scene.field.uniform_angle_deg)
+    _put(h.uniform_angle_deg, (angle + 180.0) % 360.0 - 180.0)
+    h.k_g.disabled = h.k.disabled = scene.goal is None
+    if scene.goal is not None:
+        _set_slider(h.k_g, scene.goal.k_g, 10.0)
+        _set_slider(h.k, scene.goal.k, 50.0)
+    r = scene.robot
+    h.max_speed.disabled = h.sensor_range.disabled = r is None
+    h.play.disabled = h.step.disabled = r is None
+    if r is not None:
+        _set_slider(h.max_speed, r.max_speed, max(10.0, 2 * r.max_speed))
+        h.sensor_range.max = max(2.0 * ext, float(r.sensor_range or 0.0))
+        h.sensor_range.step = round(ext / 1000.0, 4) or 0.001
+        _put(h.sensor_range, float(r.sensor_range) if r.sensor_range else h.sensor_range.max)
+    hum = scene.human
+    for handle in (h.human_speed, h.follow_distance, h.safety_distance):
+        handle.disabled = hum is None
+    if hum is not None:
+        _set_slider(h.human_speed, hum.speed, 5.0)
+        for handle, value in ((h.follow_distance, hum.follow_distance),
+                              (h.safety_distance, hum.safety_distance)):
+            handle.max = max(ext, 2 * value)
+            handle.step = round(ext / 1000.0, 4) or 0.001
+            _put(handle, value)
+
+
+def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> None:
+    opts = tuple(f"{i}: ({o.position[0]:.2f}, {o.position[1]:.2f})"
+                 for i, o in enumerate(scene.obstacles)) or ("-",)
+    h.obstacle_select.options = opts
+    if selected is None or selected >= len(scene.obstacles):
+        _put(h.obstacle_select, opts[0])
+        for handle in (h.ob_q, h.ob_circulation, h.ob_radius, h.ob_shape, h.ob_remove):
+            handle.disabled = True
+        return
+    _put(h.obstacle_select, opts[selected])
+    ob = scene.obstacles[selected]
+    for handle in (h.ob_q, h.ob_circulation, h.ob_radius, h.ob_shape, h.ob_remove):
+        handle.disabled = False
+    _put(h.ob_q, ob.q)
+    _put(h.ob_circulation, ob.circulation)
+    _put(h.ob_radius, ob.radius)
+    _put(h.ob_shape, ob.shape)
+
+
+def legend_html(mode: str, lo: float, hi: float) -> str:
+    """A CSS gradient bar (viridis stops) with the clipped value range."""
+    stops = "#440154,#472c7a,#3b518b,#2c718e,#21908d,#27ad81,#5cc863,#aadc32,#fde725"
+    label = "Phi" if mode == "phi" else "log10 |v|"
+    return (
+        f'<div style="font-size:0.8em;padding:0 0.5em">{label} (clipped)'
+        f'<div style="height:10px;border-radius:3px;background:linear-gradient(to right,{stops})">'
+        f'</div><div style="display:flex;justify-content:space-between">'
+        f"<span>{lo:.3g}</span><span>{hi:.3g}</span></div></div>"
+    )

@@ -1,0 +1,338 @@
+"""One thread per sandbox: take the latest intents, compute with qhcore, draw atomically.
+
+Single-slot, latest-wins (like nerfview's render request): callbacks overwrite the scene
+and mark layers dirty; each pass of the loop takes one snapshot, so a burst of drag events
+costs one recompute. Everything is sent inside ``atomic()`` so the browser swaps surface,
+streamlines and markers together. While the simulation plays the loop also wakes at about
+30 Hz to advance it by wall-clock time times the time scale.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+
+from app import draw
+from app.analysis import CriticalPoint, critical_points, streamline_segments
+from app.gui import (
+    GuiHandles,
+    legend_html,
+    sync_gui,
+    sync_obstacle_editor,
+)
+from app.interaction import Gizmos, build_gizmos, place_gizmos
+from app.simulation import OUTCOME_TEXT, SimRunner
+from app.state import SandboxState, Snapshot
+from app.surface import HeightMap, SurfaceMesh, build_surface, local_surface
+from qhcore.field import CompiledField, compile_field, singular_points
+from qhcore.scene import Scene
+
+FRAME_S = 1.0 / 30.0
+"""Loop period while the simulation plays, s."""
+DRAG_VERTICES = 14400
+"""Surface vertices while a drag is in progress (full resolution on release)."""
+
+
+@dataclass
+class DrawTarget:
+    """Where a sandbox draws: one client's scene and panel, or the shared server's."""
+
+    scene: viser.SceneApi
+    gui: viser.GuiApi
+    atomic: Callable[[], AbstractContextManager[None]]
+    cameras: Callable[[], Sequence[viser.CameraHandle]]
+
+
+@dataclass
+class FieldResult:
+    """Everything the field layers show, computed from one snapshot."""
+
+    field: CompiledField
+    mesh: SurfaceMesh
+    seg: np.ndarray
+    seg_speed: np.ndarray
+    critical: list[CriticalPoint]
+    compute_ms: float
+
+
+@dataclass
+class LoopStats:
+    """Timings of the last field update (read by the benchmark and tests)."""
+
+    updates: int = 0
+    last_compute_ms: float = 0.0
+    last_draw_ms: float = 0.0
+    last_bytes: int = 0
+    critical: list[CriticalPoint] = field(default_factory=list)
+    n_segments: int = 0
+    robot_xy: tuple[float, float] = (math.nan, math.nan)
+    sim_time: float = 0.0
+    outcome: str | None = None
+
+
+def compute_field(scene: Scene, view_n_vertices: int, surface: str, height_scale: float,
+                  density: int, with_streamlines: bool) -> FieldResult:
+    """Surface, streamlines and critical points for a scene (pure; no viser)."""
+    t0 = time.perf_counter()
+    f = compile_field(scene)
+    mesh = build_surface(f, scene.bounds, mode="phi" if surface == "phi" else "log_speed",
+                         height_scale=height_scale, n_vertices=view_n_vertices)
+    if with_streamlines:
+        seg, sp = streamline_segments(f, scene.bounds, density)
+    else:
+        seg, sp = np.zeros((0, 2, 2)), np.zeros((0, 2))
+    crit = critical_points(f, scene.bounds)
+    return FieldResult(f, mesh, seg, sp, crit, 1e3 * (time.perf_counter() - t0))
+
+
+class SandboxLoop(threading.Thread):
+    """Computes and draws for one :class:`SandboxState`; stop with ``state.close()``."""
+
+    def __init__(self, state: SandboxState, target: DrawTarget, gui: GuiHandles,
+                 scene_key: str | None) -> None:
+        super().__init__(daemon=True, name="qh-sandbox-loop")
+        self.state = state
+        self.target = target
+        self.gui = gui
+        self.scene_key = scene_key
+        self.stats = LoopStats()
+        self.field_nodes = draw.FieldNodes()
+        self.robot_nodes = draw.RobotNodes()
+        self.gizmos = Gizmos()
+        self.runner = SimRunner(state.scene)
+        self.result: FieldResult | None = None
+        self._gizmo_count = -1
+        self._robot_model: str | None = "?"
+        self._last_tick = time.perf_counter()
+        self._last_plot = 0.0
+        self._sim_scene: Scene = state.scene
+        self.updated = threading.Event()
+        """Set after every pass that drew the field (tests wait on it)."""
+
+    # -- thread ----------------------------------------------------------------------------
+
+    def run(self) -> None:
+        while not self.state.closed:
+            self.state.wait(FRAME_S)
+            if self.state.closed:
+                break
+            try:
+                self.pass_once()
+            except Exception:  # keep the sandbox alive; show the problem in the panel
+                traceback.print_exc()
+                self.state.set_message("Internal error while drawing (see the server log).")
+                time.sleep(0.2)
+
+    def pass_once(self) -> None:
+        snap = self.state.take()
+        now = time.perf_counter()
+        wall = now - self._last_tick
+        self._last_tick = now
+        sim_changed = self._advance_sim(snap, wall)
+        if not snap.dirty and not sim_changed:
+            return
+        with self.target.atomic():
+            if "field" in snap.dirty or self.result is None:
+                self._draw_field(snap)
+            hm = self._height()
+            assert self.result is not None
+            if "gui" in snap.dirty:
+                self._sync_gui(snap)
+            if "gizmos" in snap.dirty or self._gizmo_count != _n_targets(snap.scene):
+                build_gizmos(self.target.scene, self.gizmos, snap.scene, self.state,
+                             self._height_fn(hm))
+                self._gizmo_count = _n_targets(snap.scene)
+            elif not snap.dragging and "objects" in snap.dirty:
+                place_gizmos(self.gizmos, snap.scene, self._height_fn(hm))
+            if "objects" in snap.dirty or "field" in snap.dirty:
+                draw.draw_objects(self.target.scene, snap.scene, self.result.field, hm,
+                                  snap.view.obstacle_style, snap.selected)
+            if "inspect" in snap.dirty or ("field" in snap.dirty and
+                                           snap.inspect_index is not None):
+                self._draw_inspect(snap)
+            if sim_changed or "robot" in snap.dirty or "field" in snap.dirty:
+                self._draw_robot(snap)
+        if "field" in snap.dirty:
+            self.updated.set()
+
+    # -- layers ----------------------------------------------------------------------------
+
+    def _draw_field(self, snap: Snapshot) -> None:
+        v = snap.view
+        res = compute_field(
+            snap.scene, DRAG_VERTICES if snap.dragging else v.n_vertices, v.surface,
+            v.height_scale, v.streamline_density, v.show_streamlines)
+        self.result = res
+        t0 = time.perf_counter()
+        api = self.target.scene
+        inspecting = snap.inspect_index is not None
+        nbytes = draw.draw_surface(api, self.field_nodes, res.mesh, visible=not inspecting)
+        nbytes += draw.draw_streamlines(api, self.field_nodes, res.field, res.mesh.height,
+                                        res.seg, res.seg_speed,
+                                        v.show_streamlines and not inspecting,
+                                        snap.scene.extent)
+        draw.draw_arrows(api, self.field_nodes, res.field, res.mesh.height, snap.scene,
+                         v.show_arrows and not inspecting)
+        draw.draw_critical(api, res.critical, res.field, res.mesh.height, snap.scene.extent)
+        self.gui.legend.content = legend_html(v.surface, res.mesh.height.lo,
+                                              res.mesh.height.hi)
+        self.gui.critical_list.content = draw.critical_markdown(res.critical)
+        opts = tuple(f"{i}: {c.kind}" for i, c in enumerate(res.critical)) or ("-",)
+        if tuple(self.gui.critical_select.options) != opts:
+            self.gui.critical_select.options = opts
+        self.stats.updates += 1
+        self.stats.last_compute_ms = res.compute_ms
+        self.stats.last_draw_ms = 1e3 * (time.perf_counter() - t0)
+        self.stats.last_bytes = nbytes
+        self.stats.critical = list(res.critical)
+        self.stats.n_segments = len(res.seg)
+
+    def _height(self) -> HeightMap:
+        assert self.result is not None
+        return self.result.mesh.height
+
+    def _height_fn(self, hm: HeightMap) -> Callable[[tuple[float, float]], float]:
+        assert self.result is not None
+        f = self.result.field
+
+        def h(xy: tuple[float, float]) -> float:
+            return float(hm.z_at(f, np.array([xy], dtype=np.float64))[0])
+        return h
+
+    def _sync_gui(self, snap: Snapshot) -> None:
+        g = self.gui
+        sync_gui(g, snap.scene, None)
+        sync_obstacle_editor(g, snap.scene, snap.selected)
+        msg = self.state.message
+        g.message.content = msg
+        g.message.visible = bool(msg)
+
+    def _draw_inspect(self, snap: Snapshot) -> None:
+        assert self.result is not None
+        res = self.result
+        api = self.target.scene
+        idx = snap.inspect_index
+        point = res.critical[idx] if idx is not None and idx < len(res.critical) else None
+        inspecting = point is not None
+        if self.field_nodes.surface is not None:
+            self.field_nodes.surface.visible = not inspecting
+        if self.field_nodes.streamlines is not None:
+            self.field_nodes.streamlines.visible = (not inspecting
+                                                    and snap.view.show_streamlines)
+        if self.field_nodes.arrows is not None:
+            self.field_nodes.arrows.visible = not inspecting and snap.view.show_arrows
+        api.add_frame("/critical", show_axes=False, visible=not inspecting)
+        if point is None:
+            draw.draw_inspect(api, None, None, 0.0, 0.0)
+            if "camera" in snap.dirty:
+                self._camera_overview(snap.scene)
+            return
+        sing = singular_points(res.field)
+        p = np.asarray(point.position)
+        dist = float(np.min(np.linalg.norm(sing - p, axis=1))) if len(sing) else snap.scene.extent
+        half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6)
+        local = local_surface(res.field, point.position, half)
+        base = float(self._height_fn(self._height())(point.position))
+        draw.draw_inspect(api, local, point, base, half)
+        if "camera" in snap.dirty:
+            zc = base + float(local.vertices[:, 2].mean())
+            for cam in self.target.cameras():
+                cam.look_at = (p[0], p[1], zc)
+                cam.position = (p[0], p[1] - 3.0 * half, zc + 2.5 * half)
+
+    def _camera_overview(self, scene: Scene) -> None:
+        for cam in self.target.cameras():
+            set_overview_camera(cam, scene)
+
+    # -- simulation ------------------------------------------------------------------------
+
+    def _advance_sim(self, snap: Snapshot, wall_s: float) -> bool:
+        """Step the robot; True when it moved or was reset (the robot layer must redraw)."""
+        changed = False
+        scene = snap.scene
+        if snap.sim.reset_requested:
+            self.runner = SimRunner(scene)
+            self._sim_scene = scene
+            self._robot_model = "?"
+            changed = True
+        elif scene is not self._sim_scene:
+            # a live edit: keep the running robot's state, follow dragged objects
+            if self.runner.time == 0.0:
+                self.runner.reset(scene)
+            elif scene.human is not None and self._sim_scene.human is not None and \
+                    scene.human.position != self._sim_scene.human.position:
+                self.runner.set_human(scene.human.position)
+            self._sim_scene = scene
+            changed = True
+        n = snap.sim.step_requests
+        if snap.sim.playing and self.runner.can_run:
+            n += max(1, min(200, round(min(wall_s, 0.25) * snap.sim.time_scale
+                                       / self.runner.dt)))
+        for _ in range(n):
+            if not self.runner.can_run:
+                break
+            self.runner.step(scene)
+            changed = True
+        if snap.sim.playing and not self.runner.can_run:
+            self.state.control_sim(playing=False)
+        return changed
+
+    def _draw_robot(self, snap: Snapshot) -> None:
+        assert self.result is not None
+        scene = snap.scene
+        api = self.target.scene
+        model = None if scene.robot is None else scene.robot.model
+        if model != self._robot_model:
+            draw.build_robot(api, self.robot_nodes, scene.robot, scene.extent)
+            self._robot_model = model
+        r = self.runner
+        hm = self._height()
+        f = self.result.field
+        trail = np.asarray(r.trail[-2000:], dtype=np.float64).reshape(-1, 2)
+        trail_z = hm.z_at(f, trail) + 0.004 * scene.extent if len(trail) else np.zeros(0)
+        z = float(hm.z_at(f, np.array([[r.pose.x, r.pose.y]]))[0])
+        hz = 0.0 if r.human is None else float(hm.z_at(f, np.array([r.human]))[0])
+        draw.draw_robot(api, self.robot_nodes, r.pose, z, scene.robot, trail,
+                        trail_z.astype(np.float32), r.human if r.time > 0 else None, hz,
+                        scene.extent)
+        self.stats.robot_xy = (r.pose.x, r.pose.y)
+        self.stats.sim_time = r.time
+        self.stats.outcome = r.outcome
+        g = self.gui
+        if r.outcome is not None:
+            g.banner.content = f"## Outcome: {OUTCOME_TEXT.get(r.outcome, r.outcome)}"
+        else:
+            g.banner.content = "_running_" if snap.sim.playing else "_paused_"
+        g.sim_status.content = (f"t = {r.time:.2f} s, position ({r.pose.x:.3f}, "
+                                f"{r.pose.y:.3f}), speed {r.pose.speed:.3f}")
+        now = time.perf_counter()
+        if r.history and (now - self._last_plot > 0.2 or not snap.sim.playing):
+            self._last_plot = now
+            h = np.asarray(r.history, dtype=np.float64)
+            t = h[:, 0]
+            g.plots.speed.data = (t, h[:, 1])
+            g.plots.steer.data = (t, h[:, 2])
+            g.plots.distance.data = (t, np.nan_to_num(h[:, 3], nan=0.0))
+
+
+def _n_targets(scene: Scene) -> int:
+    return len(scene.obstacles) + sum(
+        getattr(scene, t) is not None for t in ("goal", "human", "robot"))
+
+
+def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
+    """Look at the bounds' centre from the -y side, tilted, so the surface fills the view."""
+    (x0, y0), (x1, y1) = scene.bounds
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    ext = scene.extent
+    cam.up_direction = (0.0, 0.0, 1.0)
+    cam.look_at = (cx, cy, 0.05 * ext)
+    cam.position = (cx, cy - 0.95 * ext, 0.85 * ext)

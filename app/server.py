@@ -1,0 +1,167 @@
+"""The viser server: one sandbox per browser tab (default) or one shared by every tab.
+
+A sandbox is a :class:`~app.state.SandboxState`, its panel and its loop thread. Per tab,
+everything lives on the client's own handles (``client.scene``/``client.gui``) and is
+torn down on disconnect; with ``--shared`` one sandbox draws on ``server.scene``/``gui``.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import viser
+
+from app.gui import GuiHandles, build_gui, connect
+from app.loop import DrawTarget, SandboxLoop, set_overview_camera
+from app.main import UsageError
+from app.state import SandboxState
+from qhcore.scene import Scene, SceneError, resolve_scene
+
+
+@dataclass
+class Sandbox:
+    state: SandboxState
+    gui: GuiHandles
+    loop: SandboxLoop
+
+    def close(self) -> None:
+        self.state.close()
+
+
+def _check_port(host: str, port: int) -> None:
+    """Fail early and clearly on a busy port (viser itself would silently try the next)."""
+    if port == 0:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as err:
+            raise UsageError(
+                f"cannot listen on {host}:{port}: {err.strerror or err} "
+                f"(is another server running? try --port {port + 1})") from None
+
+
+def _scene_key(scene_arg: str) -> str:
+    path = Path(scene_arg)
+    return path.stem if path.suffix in (".toml", ".json") else scene_arg
+
+
+class SandboxServer:
+    """Owns the viser server and its sandboxes; ``stop()`` ends everything."""
+
+    def __init__(self, scene: str | Scene = "fig4_holonomic_go_round", host: str = "127.0.0.1",
+                 port: int = 8080, shared: bool = False, verbose: bool = False) -> None:
+        if isinstance(scene, Scene):
+            self.scene, self.scene_key = scene, scene.name
+        else:
+            try:
+                self.scene = resolve_scene(scene)
+            except SceneError as err:
+                raise UsageError(str(err)) from None
+            self.scene_key = _scene_key(scene)
+        _check_port(host, port)
+        self.shared = shared
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        if port != 0 and self.server.get_port() != port:
+            self.server.stop()
+            raise UsageError(f"cannot listen on {host}:{port}: port is busy")
+        self.host = host
+        self.port = self.server.get_port()
+        self.server.gui.configure_theme(show_share_button=False, control_width="medium",
+                                        control_layout="fixed")
+        self._lock = threading.Lock()
+        self.sandboxes: dict[int, Sandbox] = {}
+        """Per-tab sandboxes by client id (empty with --shared)."""
+        self.shared_sandbox: Sandbox | None = None
+        self._init_camera()
+        if shared:
+            self.shared_sandbox = self._make(self.server.scene, self.server.gui,
+                                             self.server.atomic, self._all_cameras)
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    @property
+    def url(self) -> str:
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
+        host = f"[{host}]" if ":" in host else host
+        return f"http://{host}:{self.port}"
+
+    def _init_camera(self) -> None:
+        (x0, y0), (x1, y1) = self.scene.bounds
+        cx, cy, ext = 0.5 * (x0 + x1), 0.5 * (y0 + y1), self.scene.extent
+        self.server.initial_camera.look_at = (cx, cy, 0.05 * ext)
+        self.server.initial_camera.position = (cx, cy - 0.95 * ext, 0.85 * ext)
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+
+    def _all_cameras(self) -> list[viser.CameraHandle]:
+        return [c.camera for c in self.server.get_clients().values()]
+
+    def _make(self, scene_api: viser.SceneApi, gui_api: viser.GuiApi, atomic: object,
+              cameras: object) -> Sandbox:
+        state = SandboxState(scene=self.scene, initial_scene=self.scene,
+                             selected=0 if self.scene.obstacles else None)
+        handles = build_gui(gui_api, self.scene, self.scene_key)
+        connect(handles, state)
+        target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
+                            cameras=cameras)  # type: ignore[arg-type]
+        loop = SandboxLoop(state, target, handles, self.scene_key)
+        loop.start()
+        return Sandbox(state, handles, loop)
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self.shared:
+            set_overview_camera(client.camera, self.shared_sandbox.state.scene
+                                if self.shared_sandbox else self.scene)
+            return
+        client.gui.configure_theme(show_share_button=False, control_width="medium",
+                                  control_layout="fixed")
+        sb = self._make(client.scene, client.gui, client.atomic, lambda: [client.camera])
+        with self._lock:
+            self.sandboxes[client.client_id] = sb
+        set_overview_camera(client.camera, self.scene)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            sb = self.sandboxes.pop(client.client_id, None)
+        if sb is not None:
+            sb.close()
+
+    def sandbox_for(self, client_id: int) -> Sandbox | None:
+        """The sandbox a client sees (the shared one with --shared)."""
+        if self.shared_sandbox is not None:
+            return self.shared_sandbox
+        with self._lock:
+            return self.sandboxes.get(client_id)
+
+    def stop(self) -> None:
+        with self._lock:
+            boxes = list(self.sandboxes.values())
+            self.sandboxes.clear()
+        if self.shared_sandbox is not None:
+            boxes.append(self.shared_sandbox)
+        for sb in boxes:
+            sb.close()
+        self.server.stop()
+
+
+def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,
+          shared: bool = False) -> int:
+    """Run the sandbox until Ctrl-C; a bad scene or busy port raises :class:`UsageError`."""
+    sandbox = SandboxServer(scene, host, port, shared)
+    mode = "one scene shared by every tab" if shared else "one sandbox per browser tab"
+    print(f"qh-sandbox: serving {sandbox.scene_key!r} ({mode}) at {sandbox.url}", flush=True)
+    print("Press Ctrl-C to stop.", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("\nqh-sandbox: stopped", flush=True)
+    finally:
+        sandbox.stop()
+    return 0
