@@ -7,19 +7,25 @@ from there to its next waypoint. Its velocity is the walking velocity (zero once
 Its role in the command at a robot point ``p`` at distance ``r = |h - p|`` from the human
 ``h`` (``e = (h - p) / r``, ``D_f`` = follow_distance, ``D_s`` = safety_distance):
 
-    attraction  r > D_f:   k_h (1 - exp(-k_a rho^2)) / rho * e,   rho = r - D_f
-                           (the quasi-harmonic goal of eq. 5 put on the follow circle:
-                           harmonic k_h / rho far away, fading linearly to 0 at D_f)
+    attraction  r > D_a:   k_h (1 - exp(-k_a rho^2)) / rho * e,   rho = r - D_a
+                           (the quasi-harmonic goal of eq. 5 put on the circle D_a:
+                           harmonic k_h / rho far away, fading linearly to 0 at D_a)
     repulsion   r < D_s:   q_h (1 / r - 1 / D_s) * (-e)            (a source, zero at D_s)
     matching    always:    + v_human                                 (the "same speed")
 
-so in the band ``D_s <= r <= D_f`` the command is the human's own velocity and the robot
+with ``D_a = D_f - SETTLE_FRACTION (D_f - D_s)``: the attraction acts everywhere beyond
+the follow distance and ends a quarter of the band inside it, so a robot trailing a walking
+human settles *inside* the band instead of hovering on its outer edge (where it would be in
+and out of the band half the time). In the band the command is the human's own velocity plus
+the last bit of attraction, and the robot
 walks with it; a human walking towards a robot inside D_s pushes it back at its own speed
 plus the source. Sensing (in :mod:`qhcore.sim`): the human counts only inside the sensor
 range (a hard cut-off, which cannot chatter because the robot then drives to the *last
 seen* position, where the human just was, with the attraction alone: :func:`goto_command`).
-Before the human is first seen, the robot searches: it drives to the robot's
-``search_point`` (default: the centre of the bounds) the same way.
+Before the human is first seen, the robot *searches* (:func:`search_command`): it drives at
+full speed to a circle round the robot's ``search_point`` (default: the centre of the
+bounds) and patrols that circle counter-clockwise until the human comes into range (a car
+patrols at 1.5 x its full-lock radius, a holonomic robot at half its sensor range).
 
 >>> import numpy as np
 >>> hp = HumanParams(speed=1.0, waypoints=np.array([[1.0, 0.0], [1.0, 1.0]]))
@@ -38,16 +44,20 @@ from numpy.typing import ArrayLike, NDArray
 from qhcore.scene import Human
 
 __all__ = [
+    "SETTLE_FRACTION",
     "HumanParams",
     "HumanState",
     "goto_command",
     "human_command",
     "human_start",
     "place_human",
+    "search_command",
     "walk",
 ]
 
 FloatArray = NDArray[np.float64]
+SETTLE_FRACTION = 0.25
+"""Where the attraction ends, as a fraction of the band inside the follow distance."""
 
 
 @dataclass(frozen=True)
@@ -146,8 +156,9 @@ def human_command(params: HumanParams, p: FloatArray, h: FloatArray,
     d = h - p
     r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
     e = d / r[:, None]
-    attract = _attraction(r - params.follow_distance, params.attraction_gain,
-                          params.attraction_k)
+    d_a = params.follow_distance - SETTLE_FRACTION * (
+        params.follow_distance - params.safety_distance)
+    attract = _attraction(r - d_a, params.attraction_gain, params.attraction_k)
     repel = np.where(r < params.safety_distance,
                      params.repulsion * (1.0 / r - 1.0 / params.safety_distance), 0.0)
     return (attract - repel)[:, None] * e + h_velocity
@@ -159,3 +170,16 @@ def goto_command(params: HumanParams, p: FloatArray, target: FloatArray) -> Floa
     d = target - p
     r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
     return (_attraction(r, params.attraction_gain, params.attraction_k) / r)[:, None] * d
+
+
+def search_command(p: FloatArray, centre: ArrayLike, radius: float, speed: float) -> FloatArray:
+    """Patrol field (M, 2), units/s: ``speed * unit(perp(e) + (R - r) / R * e)`` with
+    ``e = (p - c) / r``: from afar it heads for the circle of radius ``R`` round ``c``, on the
+    circle it runs counter-clockwise along it (a stable limit cycle)."""
+    d = p - np.asarray(centre, dtype=np.float64)
+    r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+    e = d / r[:, None]
+    perp = np.stack((-e[:, 1], e[:, 0]), axis=-1)
+    u = perp + ((radius - r) / radius)[:, None] * e
+    n = np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12)
+    return u * (speed / n)[:, None]

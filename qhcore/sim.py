@@ -118,6 +118,9 @@ class World:
     human_start: tuple[float, float] | None = None
     goal_radius: float | None = None
     search_point: tuple[float, float] = (0.0, 0.0)
+    """Centre of the patrol circle before the human is first seen, units."""
+    search_radius: float = 1.0
+    """Radius of that circle, units."""
 
     def with_(self, **changes: Any) -> World:
         """A copy with some attributes changed; ``k_t=`` changes the field's vortex gain."""
@@ -159,6 +162,9 @@ def build_world(scene: Scene, *, k_t: float | None = None) -> World:
         human=human, human_start=None if scene.human is None else scene.human.position,
         goal_radius=None if scene.goal is None or human is not None else scene.goal.radius,
         search_point=(float(search[0]), float(search[1])),
+        search_radius=(1.5 * rb.full_lock_radius(robot.wheelbase or 1.0, robot.max_steer_rad)
+                       if robot.model == "car" else 0.5 * rng if math.isfinite(rng)
+                       else 0.1 * scene.extent),
     )
 
 
@@ -283,9 +289,10 @@ def _human_terms(world: World, state: SimState) -> tuple[FloatArray, NDArray[np.
     dist = np.hypot(p[:, 0] - h[0], p[:, 1] - h[1])
     detected = dist <= world.sensor_range
     follow = hm.human_command(world.human, p, h, state.human.velocity)
-    target = np.where(state.seen[:, None], state.last_seen, np.asarray(world.search_point))
-    goto = hm.goto_command(world.human, p, target)
-    return np.where(detected[:, None], follow, goto), detected
+    goto = hm.goto_command(world.human, p, state.last_seen)
+    search = hm.search_command(p, world.search_point, world.search_radius, world.max_speed)
+    lost = np.where(state.seen[:, None], goto, search)
+    return np.where(detected[:, None], follow, lost), detected
 
 
 def robot_command(world: World, state: SimState) -> FloatArray:
