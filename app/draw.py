@@ -70,15 +70,18 @@ def draw_streamlines(api: viser.SceneApi, nodes: FieldNodes, field: CompiledFiel
     ls = np.log10(np.maximum(sp, 1e-9))
     lo, hi = np.percentile(ls, (5, 95))
     t = (ls - lo) / max(hi - lo, 1e-9)
-    # a warm map so lines stand out on the viridis surface: dark red (slow) -> yellow (fast)
-    rgb = np.empty((*t.shape, 3), dtype=np.uint8)
-    tc = np.clip(t, 0, 1)
-    rgb[..., 0] = (150 + 105 * tc).astype(np.uint8)
-    rgb[..., 1] = (20 + 220 * tc).astype(np.uint8)
-    rgb[..., 2] = (20 + 60 * (1 - tc)).astype(np.uint8)
+    rgb = hot_colours(t)
     nodes.streamlines = api.add_line_segments(
         "/field/streamlines", pts, rgb, thickness=1.5, thickness_units="screen")
     return pts.nbytes + rgb.nbytes
+
+
+def hot_colours(t: NDArray[np.floating]) -> NDArray[np.uint8]:
+    """Black-red-yellow-white of t in [0, 1]: streamlines stand out on the viridis surface."""
+    tc = 0.15 + 0.85 * np.clip(t, 0.0, 1.0)
+    rgb = np.stack([np.clip(3 * tc, 0, 1), np.clip(3 * tc - 1, 0, 1), np.clip(3 * tc - 2, 0, 1)],
+                   axis=-1)
+    return (rgb * 255).astype(np.uint8)
 
 
 def draw_arrows(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField, hm: HeightMap,
@@ -244,7 +247,7 @@ def build_robot(api: viser.SceneApi, nodes: RobotNodes, robot: Robot | None,
     nodes.frame = api.add_frame("/robot", show_axes=False)
     nodes.model = robot.model
     if robot.model == "holonomic":
-        r = max(robot.radius, 0.02 * extent)
+        r = max(robot.radius, 0.03 * extent)
         api.add_cylinder("/robot/body", radius=r, height=0.2 * r, color=(60, 90, 255),
                          position=(0.0, 0.0, 0.1 * r))
         tri = np.array([[1.9 * r, 0, 0.25 * r], [0.6 * r, 0.7 * r, 0.25 * r],

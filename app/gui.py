@@ -406,13 +406,18 @@ def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> N
     _put(h.ob_shape, ob.shape)
 
 
-def legend_html(mode: str, lo: float, hi: float) -> str:
-    """A CSS gradient bar (viridis stops) with the clipped value range."""
+def legend_html(mode: str, quantiles: tuple[float, ...]) -> str:
+    """A CSS gradient bar (viridis stops) labelled with the values at 0, 25, 50, 75, 100 %
+    of the colour map (the map follows the values' quantiles between the clip limits)."""
     stops = "#440154,#472c7a,#3b518b,#2c718e,#21908d,#27ad81,#5cc863,#aadc32,#fde725"
     label = "Phi" if mode == "phi" else "log10 |v|"
+    q = list(quantiles) or [0.0, 1.0]
+    ticks = [q[round(i * (len(q) - 1) / 4)] for i in range(5)]
+    spans = "".join(f"<span>{v:.3g}</span>" for v in ticks)
     return (
-        f'<div style="font-size:0.8em;padding:0 0.5em">{label} (clipped)'
+        f'<div style="font-size:0.8em;padding:0 0.5em">Colour: {label}, clipped at the 2nd '
+        f'and 98th percentiles; height: the same, linear'
         f'<div style="height:10px;border-radius:3px;background:linear-gradient(to right,{stops})">'
-        f'</div><div style="display:flex;justify-content:space-between">'
-        f"<span>{lo:.3g}</span><span>{hi:.3g}</span></div></div>"
+        f'</div><div style="display:flex;justify-content:space-between">{spans}</div>'
+        f'<div>Streamlines: black-red-yellow = slow to fast</div></div>'
     )

@@ -31,8 +31,8 @@ from app.gui import (
 from app.interaction import Gizmos, build_gizmos, place_gizmos
 from app.simulation import OUTCOME_TEXT, SimRunner
 from app.state import SandboxState, Snapshot
-from app.surface import HeightMap, SurfaceMesh, build_surface, local_surface
-from qhcore.field import CompiledField, compile_field, singular_points
+from app.surface import HeightMap, SurfaceMesh, build_surface, grid_shape, local_surface
+from qhcore.field import CompiledField, compile_field, sample_grid, singular_points
 from qhcore.scene import Scene
 
 FRAME_S = 1.0 / 30.0
@@ -83,13 +83,16 @@ def compute_field(scene: Scene, view_n_vertices: int, surface: str, height_scale
     """Surface, streamlines and critical points for a scene (pure; no viser)."""
     t0 = time.perf_counter()
     f = compile_field(scene)
+    nx, ny = grid_shape(scene.bounds, view_n_vertices)
+    g = sample_grid(f, scene.bounds, nx, ny)  # one field evaluation shared by all layers
     mesh = build_surface(f, scene.bounds, mode="phi" if surface == "phi" else "log_speed",
-                         height_scale=height_scale, n_vertices=view_n_vertices)
+                         height_scale=height_scale, sample=g)
     if with_streamlines:
-        seg, sp = streamline_segments(f, scene.bounds, density)
+        goal_r = 0.0 if scene.goal is None else scene.goal.radius
+        seg, sp = streamline_segments(f, scene.bounds, density, sample=g, goal_radius=goal_r)
     else:
-        seg, sp = np.zeros((0, 2, 2)), np.zeros((0, 2))
-    crit = critical_points(f, scene.bounds)
+        seg, sp = np.zeros((0, 2, 2), np.float32), np.zeros((0, 2), np.float32)
+    crit = critical_points(f, scene.bounds, sample=g)
     return FieldResult(f, mesh, seg, sp, crit, 1e3 * (time.perf_counter() - t0))
 
 
@@ -182,8 +185,7 @@ class SandboxLoop(threading.Thread):
         draw.draw_arrows(api, self.field_nodes, res.field, res.mesh.height, snap.scene,
                          v.show_arrows and not inspecting)
         draw.draw_critical(api, res.critical, res.field, res.mesh.height, snap.scene.extent)
-        self.gui.legend.content = legend_html(v.surface, res.mesh.height.lo,
-                                              res.mesh.height.hi)
+        self.gui.legend.content = legend_html(v.surface, res.mesh.height.quantiles)
         self.gui.critical_list.content = draw.critical_markdown(res.critical)
         opts = tuple(f"{i}: {c.kind}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
@@ -245,8 +247,9 @@ class SandboxLoop(threading.Thread):
         if "camera" in snap.dirty:
             zc = base + float(local.vertices[:, 2].mean())
             for cam in self.target.cameras():
-                cam.look_at = (p[0], p[1], zc)
+                # position first: setting it keeps the orientation and drags look_at along
                 cam.position = (p[0], p[1] - 3.0 * half, zc + 2.5 * half)
+                cam.look_at = (p[0], p[1], zc)
 
     def _camera_overview(self, scene: Scene) -> None:
         for cam in self.target.cameras():
@@ -259,29 +262,30 @@ class SandboxLoop(threading.Thread):
         changed = False
         scene = snap.scene
         if snap.sim.reset_requested:
-            self.runner = SimRunner(scene)
+            self.runner.reset(scene)
             self._sim_scene = scene
             self._robot_model = "?"
             changed = True
         elif scene is not self._sim_scene:
-            # a live edit: keep the running robot's state, follow dragged objects
-            if self.runner.time == 0.0:
-                self.runner.reset(scene)
-            elif scene.human is not None and self._sim_scene.human is not None and \
-                    scene.human.position != self._sim_scene.human.position:
-                self.runner.set_human(scene.human.position)
+            # a live edit: keep the running robot's state (sliders act mid-run)
+            self.runner.update_scene(scene, self._sim_scene)
             self._sim_scene = scene
             changed = True
         n = snap.sim.step_requests
         if snap.sim.playing and self.runner.can_run:
-            n += max(1, min(200, round(min(wall_s, 0.25) * snap.sim.time_scale
+            n += max(1, min(400, round(min(wall_s, 0.25) * snap.sim.time_scale
                                        / self.runner.dt)))
+        before = self.runner.outcome
         for _ in range(n):
             if not self.runner.can_run:
                 break
-            self.runner.step(scene)
+            self.runner.step()
             changed = True
-        if snap.sim.playing and not self.runner.can_run:
+            if before is None and self.runner.outcome is not None:
+                break
+        if snap.sim.playing and (not self.runner.can_run or
+                                 (before is None and self.runner.outcome is not None)):
+            # pause on the first outcome; Play continues (the physics goes on)
             self.state.control_sim(playing=False)
         return changed
 
@@ -309,18 +313,19 @@ class SandboxLoop(threading.Thread):
         g = self.gui
         if r.outcome is not None:
             g.banner.content = f"## Outcome: {OUTCOME_TEXT.get(r.outcome, r.outcome)}"
+        elif scene.robot is None:
+            g.banner.content = "_This scene has no robot._"
         else:
             g.banner.content = "_running_" if snap.sim.playing else "_paused_"
-        g.sim_status.content = (f"t = {r.time:.2f} s, position ({r.pose.x:.3f}, "
-                                f"{r.pose.y:.3f}), speed {r.pose.speed:.3f}")
+        g.sim_status.content = (f"t = {r.time:.2f} s, status {r.status}, position "
+                                f"({r.pose.x:.3f}, {r.pose.y:.3f}), speed {r.pose.speed:.3f}")
         now = time.perf_counter()
         if r.history and (now - self._last_plot > 0.2 or not snap.sim.playing):
             self._last_plot = now
-            h = np.asarray(r.history, dtype=np.float64)
-            t = h[:, 0]
-            g.plots.speed.data = (t, h[:, 1])
-            g.plots.steer.data = (t, h[:, 2])
-            g.plots.distance.data = (t, np.nan_to_num(h[:, 3], nan=0.0))
+            t, sp, steer, dist = r.plot_arrays()
+            g.plots.speed.data = (t, sp)
+            g.plots.steer.data = (t, steer)
+            g.plots.distance.data = (t, dist)
 
 
 def _n_targets(scene: Scene) -> int:
@@ -334,5 +339,6 @@ def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     ext = scene.extent
     cam.up_direction = (0.0, 0.0, 1.0)
-    cam.look_at = (cx, cy, 0.05 * ext)
+    # position first: setting it keeps the orientation and drags look_at along
     cam.position = (cx, cy - 0.95 * ext, 0.85 * ext)
+    cam.look_at = (cx, cy, 0.05 * ext)

@@ -1,12 +1,8 @@
-"""The sandbox's view of a running simulation: one robot (and a human) stepped by the loop.
+"""The sandbox's view of a running simulation: ``qhcore.sim`` stepped by the loop.
 
-:class:`SimRunner` wraps ``qhcore.sim`` when it offers ``initial_state`` / ``step``; until
-then (or if its API differs) it runs the small fallback model here: the holonomic robot
-moves with the field command capped at max_speed, the car (eq. 6) steers its front wheels
-towards the command within the steering limits, obstacles only act inside sensor_range,
-the human walks its waypoints and is the robot's goal while it is farther than
-follow_distance. The scene is read again on every step, so slider changes act on the
-running robot from its current state.
+:class:`SimRunner` holds the current frozen :class:`qhcore.sim.SimState` and rebuilds the
+:class:`qhcore.sim.World` whenever the scene changes (a slider or a drag), so the running
+robot reacts from its current state. It also keeps the trail and the plot history.
 """
 
 from __future__ import annotations
@@ -16,15 +12,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qhcore.field import CompiledField, clearance, compile_field, velocity
+from qhcore import sim
 from qhcore.scene import Scene
 
 OUTCOME_TEXT = {
+    "running": "running",
     "reached_goal": "reached goal",
     "stuck": "stuck at a saddle",
     "collision": "collision",
     "timeout": "timeout",
 }
+TRAIL_MAX = 4000
+HISTORY_MAX = 3000
 
 
 @dataclass(frozen=True)
@@ -41,155 +40,103 @@ class Pose:
 
 @dataclass
 class SimRunner:
-    """Mutable wrapper around the frozen step-by-step simulation (used by the loop only)."""
+    """Mutable holder of the frozen simulation state (used by the loop thread only)."""
 
     scene: Scene
-    dt: float = 0.02
-    """Fixed step, s."""
-    time: float = 0.0
-    pose: Pose = field(init=False)
-    human: tuple[float, float] | None = None
-    human_waypoint: int = 0
-    outcome: str | None = None
-    slow_time: float = 0.0
+    dt: float = 0.01
+    """Fixed step, s (the scene's [simulation] dt when it has one)."""
+    world: sim.World | None = field(init=False, default=None)
+    state: sim.SimState | None = field(init=False, default=None)
     trail: list[tuple[float, float]] = field(default_factory=list)
     history: list[tuple[float, float, float, float]] = field(default_factory=list)
-    """(t, speed, steering angle deg, distance to human) per step."""
+    """(t s, speed units/s, steering angle deg, distance to human units) per step."""
 
     def __post_init__(self) -> None:
         self.reset(self.scene)
 
     def reset(self, scene: Scene) -> None:
         self.scene = scene
-        self.time = 0.0
-        self.outcome = None
-        self.slow_time = 0.0
-        r = scene.robot
-        self.pose = Pose(0.0, 0.0, 0.0) if r is None else Pose(
-            float(r.position[0]), float(r.position[1]), r.heading_rad)
-        self.human = None if scene.human is None else (
-            float(scene.human.position[0]), float(scene.human.position[1]))
-        self.human_waypoint = 0
-        self.trail = [(self.pose.x, self.pose.y)]
+        if scene.simulation is not None:
+            self.dt = min(scene.simulation.dt, 0.05)
+        self.world = None if scene.robot is None else sim.build_world(scene)
+        self.state = None if self.world is None else sim.initial_state(self.world)
+        self.trail = [] if self.state is None else [self._xy()]
         self.history = []
+
+    def _xy(self) -> tuple[float, float]:
+        assert self.state is not None
+        return float(self.state.pose[0, 0]), float(self.state.pose[0, 1])
+
+    @property
+    def time(self) -> float:
+        return 0.0 if self.state is None else float(self.state.t)
+
+    @property
+    def pose(self) -> Pose:
+        if self.state is None:
+            return Pose(math.nan, math.nan, 0.0)
+        p = self.state.pose[0]
+        return Pose(float(p[0]), float(p[1]), float(p[2]), float(p[3]),
+                    float(self.state.speed[0]))
+
+    @property
+    def human(self) -> tuple[float, float] | None:
+        if self.state is None or self.state.human is None:
+            return None
+        h = self.state.human.position
+        return float(h[0]), float(h[1])
+
+    @property
+    def outcome(self) -> str | None:
+        """The first non-running status (latched), or None."""
+        if self.state is None or int(self.state.outcome[0]) == sim.RUNNING:
+            return None
+        return sim.STATUS_NAMES[int(self.state.outcome[0])]
+
+    @property
+    def status(self) -> str:
+        if self.state is None:
+            return "no robot"
+        return sim.STATUS_NAMES[int(self.state.status[0])]
 
     @property
     def can_run(self) -> bool:
-        return self.scene.robot is not None and self.outcome is None
+        return self.state is not None and int(self.state.outcome[0]) != sim.COLLISION
 
-    def _command(self, scene: Scene, f: CompiledField, p: np.ndarray) -> np.ndarray:
-        robot = scene.robot
-        assert robot is not None
-        w = None
-        if robot.sensor_range is not None and f.n_obstacles:
-            d = np.linalg.norm(f.centres - p, axis=1) - f.radii
-            fade = robot.sensor_fade if robot.sensor_fade is not None else 0.1 * robot.sensor_range
-            w = np.clip((robot.sensor_range - d) / max(fade, 1e-9), 0.0, 1.0)
-        if scene.human is not None and self.human is not None:
-            hx, hy = self.human
-            dist = math.hypot(hx - p[0], hy - p[1])
-            hum = scene.human
-            if dist > hum.follow_distance:
-                f = f.with_(goal=(hx, hy), goal_model="quasi-harmonic")
-            elif dist < hum.safety_distance:
-                f = f.with_(goal=None)
-                away = (p - np.array([hx, hy])) / max(dist, 1e-9)
-                return np.asarray(velocity(f, p, w)) * 0 + away * robot.max_speed
-            else:
-                f = f.with_(goal=None)
-                v = np.asarray(velocity(f, p, w))
-                toward = np.array([hx - p[0], hy - p[1]]) / max(dist, 1e-9)
-                return v + toward * hum.speed
-        return np.asarray(velocity(f, p, w), dtype=np.float64)
-
-    def step(self, scene: Scene) -> None:
-        """Advance one fixed step with the scene's current parameters."""
+    def update_scene(self, scene: Scene, old: Scene) -> None:
+        """A live edit: new world, same state; dragged robot or human are placed."""
+        if scene.robot is None:
+            self.reset(scene)
+            return
+        if self.state is None or self.time == 0.0 or old.robot is None or \
+                (old.robot.model != scene.robot.model) or \
+                ((old.human is None) != (scene.human is None)):
+            self.reset(scene)
+            return
         self.scene = scene
-        robot = scene.robot
-        if robot is None or self.outcome is not None:
-            return
-        dt = self.dt
-        f = compile_field(scene)
-        self._walk_human(scene, dt)
-        p = np.array([self.pose.x, self.pose.y])
-        v = self._command(scene, f, p)
-        sp = float(np.hypot(*v))
-        if sp > robot.max_speed:
-            v = v * (robot.max_speed / sp)
-            sp = robot.max_speed
-        if robot.model == "car":
-            self.pose = self._car_step(robot, v, sp, dt)
-        else:
-            theta = math.atan2(v[1], v[0]) if sp > 1e-9 else self.pose.theta
-            self.pose = Pose(self.pose.x + v[0] * dt, self.pose.y + v[1] * dt, theta, 0.0, sp)
-        self.time += dt
-        self.trail.append((self.pose.x, self.pose.y))
-        if len(self.trail) > 4000:
-            del self.trail[: len(self.trail) - 4000]
-        dh = float("nan") if self.human is None else math.hypot(
-            self.human[0] - self.pose.x, self.human[1] - self.pose.y)
-        self.history.append((self.time, self.pose.speed, math.degrees(self.pose.phi), dh))
-        if len(self.history) > 3000:
-            del self.history[: len(self.history) - 3000]
-        self._judge(scene, f)
+        self.world = sim.build_world(scene)
+        if scene.robot.position != old.robot.position:
+            self.state = sim.place_robot(self.state, scene.robot.position)
+            self.trail.append(self._xy())
+        if scene.human is not None and old.human is not None and \
+                scene.human.position != old.human.position:
+            self.state = sim.place_human(self.world, self.state, scene.human.position)
 
-    def _car_step(self, robot: object, v: np.ndarray, sp: float, dt: float) -> Pose:
-        from qhcore.scene import Robot
-
-        assert isinstance(robot, Robot)
-        pose = self.pose
-        l = float(robot.wheelbase or 1.0)
-        r = float(robot.wheel_radius or 0.1)
-        max_phi = robot.max_steer_rad
-        max_rate = math.radians(float(robot.max_steer_rate_deg or 90.0))
-        want = math.atan2(v[1], v[0]) - pose.theta if sp > 1e-9 else pose.phi
-        want = (want + math.pi) % (2 * math.pi) - math.pi
-        want = max(-max_phi, min(max_phi, want))
-        phi = pose.phi + max(-max_rate * dt, min(max_rate * dt, want - pose.phi))
-        w_r = sp / r  # wheel angular speed giving front-wheel speed sp (eq. 6)
-        x = pose.x + r * math.cos(pose.theta + phi) * w_r * dt
-        y = pose.y + r * math.sin(pose.theta + phi) * w_r * dt
-        theta = pose.theta + r / l * math.sin(phi) * w_r * dt
-        return Pose(x, y, theta, phi, sp)
-
-    def _walk_human(self, scene: Scene, dt: float) -> None:
-        hum = scene.human
-        if hum is None or self.human is None:
+    def step(self) -> None:
+        """Advance one fixed step with the current world."""
+        if self.world is None or self.state is None:
             return
-        pts = hum.waypoints
-        if self.human_waypoint >= len(pts):
-            return
-        tx, ty = pts[self.human_waypoint]
-        hx, hy = self.human
-        d = math.hypot(tx - hx, ty - hy)
-        stepd = hum.speed * dt
-        if d <= stepd:
-            self.human = (float(tx), float(ty))
-            self.human_waypoint += 1
-        else:
-            self.human = (hx + (tx - hx) / d * stepd, hy + (ty - hy) / d * stepd)
+        self.state = sim.step(self.world, self.state, self.dt)
+        self.trail.append(self._xy())
+        if len(self.trail) > TRAIL_MAX:
+            del self.trail[: len(self.trail) - TRAIL_MAX]
+        h = self.human
+        p = self.pose
+        dh = math.nan if h is None else math.hypot(h[0] - p.x, h[1] - p.y)
+        self.history.append((self.time, p.speed, math.degrees(p.phi), dh))
+        if len(self.history) > HISTORY_MAX:
+            del self.history[: len(self.history) - HISTORY_MAX]
 
-    def _judge(self, scene: Scene, f: CompiledField) -> None:
-        robot = scene.robot
-        assert robot is not None
-        p = np.array([self.pose.x, self.pose.y])
-        if f.n_obstacles and float(clearance(f, p)) < robot.radius:
-            self.outcome = "collision"
-            return
-        if scene.goal is not None and scene.human is None and math.hypot(
-                p[0] - scene.goal.position[0], p[1] - scene.goal.position[1]) < scene.goal.radius:
-            self.outcome = "reached_goal"
-            return
-        if self.pose.speed < 0.01 * robot.max_speed:
-            self.slow_time += self.dt
-            if self.slow_time >= 2.0 and scene.human is None:
-                self.outcome = "stuck"
-        else:
-            self.slow_time = 0.0
-        duration = scene.simulation.duration if scene.simulation is not None else 120.0
-        if self.time >= duration:
-            self.outcome = "timeout"
-
-    def set_human(self, pos: tuple[float, float]) -> None:
-        """The user dragged the human: it continues from there."""
-        self.human = (float(pos[0]), float(pos[1]))
+    def plot_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        h = np.asarray(self.history, dtype=np.float64).reshape(-1, 4)
+        return h[:, 0], h[:, 1], h[:, 2], np.nan_to_num(h[:, 3], nan=0.0)

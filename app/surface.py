@@ -22,7 +22,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from qhcore.field import CompiledField, inside_obstacles, potential, sample_grid, speed
+from qhcore.field import (
+    CompiledField,
+    GridSample,
+    inside_obstacles,
+    potential,
+    sample_grid,
+    speed,
+)
 
 Bounds = tuple[tuple[float, float], tuple[float, float]]
 SurfaceMode = Literal["phi", "log_speed"]
@@ -84,8 +91,16 @@ class HeightMap:
     def z_at(self, field: CompiledField, pts: NDArray[np.floating]) -> NDArray[np.float32]:
         return self.z(self.value(field, pts))
 
+    quantiles: tuple[float, ...] = ()
+    """Values at evenly spaced quantiles of the grid (outside bodies), lo..hi."""
+
     def t(self, values: NDArray[np.floating]) -> NDArray[np.float32]:
-        """Colour-map coordinate in [0, 1]."""
+        """Colour-map coordinate in [0, 1]: the value's quantile, so a skewed Phi still
+        uses the whole colour map (heights stay linear)."""
+        if len(self.quantiles) > 1:
+            q = np.asarray(self.quantiles, dtype=np.float64)
+            u = np.linspace(0.0, 1.0, len(q))
+            return np.interp(values, q, u).astype(np.float32)
         span = max(self.hi - self.lo, 1e-12)
         return ((np.clip(values, self.lo, self.hi) - self.lo) / span).astype(np.float32)
 
@@ -135,10 +150,16 @@ def build_surface(
     height_scale: float = 1.0,
     n_vertices: int = 25600,
     clip_percentiles: tuple[float, float] = (2.0, 98.0),
+    sample: GridSample | None = None,
 ) -> SurfaceMesh:
-    """Sample the field over the bounds and build the coloured height mesh."""
-    nx, ny = grid_shape(bounds, n_vertices)
-    g = sample_grid(field, bounds, nx, ny)
+    """The coloured height mesh over the bounds (from ``sample`` when given, which must
+    cover the same bounds; else from a new grid of about ``n_vertices``)."""
+    if sample is None:
+        nx, ny = grid_shape(bounds, n_vertices)
+        g = sample_grid(field, bounds, nx, ny)
+    else:
+        g = sample
+        nx, ny = len(g.xs), len(g.ys)
     vals = g.potential if mode == "phi" else np.log10(np.maximum(g.speed, 1e-12))
     finite = np.isfinite(vals) & ~g.inside
     ref = vals[finite] if finite.any() else np.zeros(1, dtype=np.float32)
@@ -147,7 +168,10 @@ def build_surface(
         hi = lo + 1.0
     (x0, y0), (x1, y1) = bounds
     extent = max(x1 - x0, y1 - y0)
-    hm = HeightMap(mode=mode, lo=lo, hi=hi, z_extent=0.25 * extent, height_scale=height_scale)
+    qs = np.percentile(ref, np.linspace(clip_percentiles[0], clip_percentiles[1], 17))
+    qs = np.maximum.accumulate(qs + np.arange(len(qs)) * 1e-12 * max(abs(hi - lo), 1e-12))
+    hm = HeightMap(mode=mode, lo=lo, hi=hi, z_extent=0.25 * extent, height_scale=height_scale,
+                   quantiles=tuple(float(v) for v in qs))
     vals = np.where(np.isfinite(vals), vals, hi)
     z = hm.z(vals)
     verts = np.empty((ny, nx, 3), dtype=np.float32)
