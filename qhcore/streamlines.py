@@ -375,7 +375,7 @@ def line_segments(
     (M, 2, 2) when ``z`` is None), units; speeds (M, 2) float32, |v| at both ends, units/s.
     M = sum(max(lengths - 1, 0)).
     """
-    nl, t = lines.speed.shape
+    t = lines.speed.shape[1]
     pair = np.arange(t - 1)[None, :] < (lines.lengths[:, None] - 1)  # (L, S)
     idx = np.flatnonzero(pair)
     a = idx + idx // (t - 1)  # flat index of a segment's first point in (L, S + 1)
