@@ -54,6 +54,9 @@ __all__ = [
 
 EULER_GAMMA = 0.5772156649015329
 _EIN_SERIES_MAX = 1e-2
+_EIN_LUT_MAX = 24.0
+"""Beyond this s, E1(s) < 2e-12 and Ein(s) = ln s + gamma to float32 precision."""
+_EIN_LUT_N = 16384
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,6 +224,32 @@ def ein(s: ArrayLike) -> NDArray[np.floating]:
     return out.astype(out_dtype, copy=False)
 
 
+def _ein_table() -> NDArray[np.float64]:
+    s = np.linspace(0.0, _EIN_LUT_MAX, _EIN_LUT_N + 1)
+    tab = ein(s)
+    tab = np.append(tab, tab[-1])  # guard entry: the index may reach _EIN_LUT_N
+    tab.flags.writeable = False
+    return tab
+
+
+def _ein_fast32(s: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Ein(s) for float32 display grids: a linear look-up table on [0, 24] (error below
+    2e-7) and ln s + gamma beyond (where E1(s) < 2e-12). ``s`` is overwritten."""
+    t = np.minimum(s, np.float32(_EIN_LUT_MAX)) * np.float32(_EIN_LUT_N / _EIN_LUT_MAX)
+    i = t.astype(np.intp)
+    t -= i
+    tab = _EIN_TABLE32
+    lo = tab.take(i)
+    out = tab.take(i + 1)
+    out -= lo
+    out *= t
+    out += lo
+    far = s > np.float32(_EIN_LUT_MAX)
+    if far.any():
+        out[far] = np.log(s[far]) + np.float32(EULER_GAMMA)
+    return out
+
+
 def potential(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
     """Phi(p) of shape (...), with v = -grad Phi for the vortex-free terms.
 
@@ -233,19 +262,36 @@ def potential(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
     shape = pts.shape[:-1]
     flat = pts.reshape(-1, 2)
     x, y = flat[:, 0], flat[:, 1]
-    phi = -(dtype.type(field.uniform[0]) * x + dtype.type(field.uniform[1]) * y)
-    core2 = field.core_radius**2
+    phi = x * dtype.type(-field.uniform[0])
+    phi -= dtype.type(field.uniform[1]) * y
+    core2 = dtype.type(field.core_radius**2)
+    dx = np.empty_like(x)
+    r2 = np.empty_like(x)
     for i in range(field.n_obstacles):
-        r2 = (x - dtype.type(field.centres[i, 0])) ** 2 + (y - dtype.type(field.centres[i, 1])) ** 2
+        np.subtract(x, dtype.type(field.centres[i, 0]), out=dx)
+        np.multiply(dx, dx, out=r2)
+        np.subtract(y, dtype.type(field.centres[i, 1]), out=dx)
+        dx *= dx
+        r2 += dx
         np.maximum(r2, core2, out=r2)
-        phi -= dtype.type(0.5 * field.q[i]) * np.log(r2)
+        np.log(r2, out=r2)
+        r2 *= dtype.type(0.5 * field.q[i])
+        phi -= r2
     if field.goal is not None:
-        r2 = (x - dtype.type(field.goal[0])) ** 2 + (y - dtype.type(field.goal[1])) ** 2
+        np.subtract(x, dtype.type(field.goal[0]), out=dx)
+        np.multiply(dx, dx, out=r2)
+        np.subtract(y, dtype.type(field.goal[1]), out=dx)
+        dx *= dx
+        r2 += dx
         if field.goal_model == "harmonic":
             np.maximum(r2, core2, out=r2)
-            phi += dtype.type(0.5 * field.k_g) * np.log(r2)
+            np.log(r2, out=r2)
+            r2 *= dtype.type(0.5 * field.k_g)
+            phi += r2
         else:
-            phi += dtype.type(0.5 * field.k_g) * ein(field.k * r2).astype(dtype, copy=False)
+            r2 *= dtype.type(field.k)
+            e = _ein_fast32(r2) if dtype == np.float32 else ein(r2)
+            phi += dtype.type(0.5 * field.k_g) * e.astype(dtype, copy=False)
     return phi.reshape(shape)
 
 
@@ -315,23 +361,55 @@ def singular_points(field: CompiledField) -> NDArray[np.float64]:
     return np.concatenate(pts, axis=0) if pts else np.zeros((0, 2))
 
 
+_EIN_TABLE32 = _ein_table().astype(np.float32)
+_EIN_TABLE32.flags.writeable = False
+
+
 def inside_obstacles(field: CompiledField, p: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
     """True where p (..., 2) lies inside an obstacle body grown by ``margin`` units.
 
     Squares are axis-aligned with half side ``radius``; growing a square rounds its corners.
+    Computed in float32 for float32 points (the display grid), else in float64.
     """
-    pts = _as_points(p).astype(np.float64, copy=False)
-    inside = np.zeros(pts.shape[:-1], dtype=bool)
+    pts = _as_points(p)
+    dtype = pts.dtype
+    shape = pts.shape[:-1]
+    flat = pts.reshape(-1, 2)
+    x, y = flat[:, 0], flat[:, 1]
+    inside = np.zeros(x.shape, dtype=bool)
+    ax = np.empty_like(x)
+    ay = np.empty_like(x)
+    t = np.empty_like(x)
+    hit = np.empty(x.shape, dtype=bool)
+    m = dtype.type(margin)
     for i in range(field.n_obstacles):
-        d = np.abs(pts - field.centres[i])
-        r = field.radii[i]
+        r = dtype.type(field.radii[i])
+        np.subtract(x, dtype.type(field.centres[i, 0]), out=ax)
+        np.subtract(y, dtype.type(field.centres[i, 1]), out=ay)
         if field.square[i]:
-            outside = np.maximum(d - r, 0.0)
-            inside |= (np.hypot(outside[..., 0], outside[..., 1]) < margin) | (
-                (d[..., 0] < r) & (d[..., 1] < r))
+            np.abs(ax, out=ax)
+            np.abs(ay, out=ay)
+            np.less(ax, r, out=hit)
+            hit &= ay < r
+            inside |= hit
+            if margin > 0:
+                ax -= r
+                ay -= r
+                np.maximum(ax, 0, out=ax)
+                np.maximum(ay, 0, out=ay)
+                ax *= ax
+                ay *= ay
+                ax += ay
+                np.less(ax, m * m, out=hit)
+                inside |= hit
         else:
-            inside |= np.hypot(d[..., 0], d[..., 1]) < r + margin
-    return inside
+            np.multiply(ax, ax, out=t)
+            ay *= ay
+            t += ay
+            rm = r + m
+            np.less(t, rm * rm, out=hit)
+            inside |= hit
+    return inside.reshape(shape)
 
 
 def clearance(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
