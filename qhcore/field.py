@@ -226,7 +226,7 @@ def ein(s: ArrayLike) -> NDArray[np.floating]:
 
 def _ein_table() -> NDArray[np.float64]:
     s = np.linspace(0.0, _EIN_LUT_MAX, _EIN_LUT_N + 1)
-    tab = ein(s)
+    tab = np.asarray(ein(s), dtype=np.float64)
     tab = np.append(tab, tab[-1])  # guard entry: the index may reach _EIN_LUT_N
     tab.flags.writeable = False
     return tab
