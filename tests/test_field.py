@@ -1,0 +1,224 @@
+"""The field engine: v = -grad Phi, the analytic Jacobian, Ein, superposition, batch shapes."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import integrate
+
+from qhcore.field import (
+    compile_field,
+    ein,
+    grid_points,
+    inside_obstacles,
+    jacobian,
+    potential,
+    sample_grid,
+    singular_points,
+    speed,
+    velocity,
+)
+from qhcore.scene import parse_scene
+
+BOUNDS = [[-2.0, -2.0], [2.0, 2.0]]
+
+
+def make(obstacles: list[dict[str, Any]], *, goal: dict[str, Any] | None = None,
+         k_t: float = 0.0, u: float = 0.0, angle: float = 0.0) -> Any:
+    data: dict[str, Any] = {"name": "t", "bounds": BOUNDS, "obstacles": obstacles,
+                            "field": {"k_t": k_t, "uniform_speed": u, "uniform_angle_deg": angle}}
+    if goal is not None:
+        data["goal"] = goal
+    return compile_field(parse_scene(data))
+
+
+OBSTACLES = [
+    {"position": [-0.4, 0.1], "q": 0.7, "circulation": 1.0, "radius": 0.05},
+    {"position": [0.5, -0.3], "q": -0.3, "circulation": -0.5, "radius": 0.05, "shape": "square"},
+    {"position": [0.1, 0.6], "q": 0.2, "circulation": 2.0, "radius": 0.0},
+]
+QUASI = {"position": [0.2, 1.1], "model": "quasi-harmonic", "k_g": 1.3, "k": 3.0}
+HARMONIC = {"position": [0.2, 1.1], "model": "harmonic", "k_g": 1.3}
+# Points well away from every singular point (obstacle centres, the goal) but including
+# points near the quasi-harmonic goal, where its term changes shape.
+POINTS = np.array([[0.0, 0.0], [1.3, -1.1], [-1.2, 0.9], [0.21, 1.09], [0.25, 1.2],
+                   [0.6, 0.6], [-0.7, -1.5], [0.2, 1.1 + 1e-4]])
+
+
+def fd_gradient(fn: Any, p: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """Central differences of a scalar function: (..., 2)."""
+    ex = np.array([h, 0.0])
+    ey = np.array([0.0, h])
+    return np.stack(((fn(p + ex) - fn(p - ex)) / (2 * h), (fn(p + ey) - fn(p - ey)) / (2 * h)),
+                    axis=-1)
+
+
+@pytest.mark.parametrize("goal", [QUASI, HARMONIC, None], ids=["quasi", "harmonic", "no-goal"])
+def test_velocity_is_minus_grad_phi_without_vortex(goal: dict[str, Any] | None) -> None:
+    f = make(OBSTACLES, goal=goal, k_t=0.0, u=0.4, angle=35.0)
+    pts = POINTS[np.hypot(*(POINTS - [0.2, 1.1]).T) > 0.05] if goal is HARMONIC else POINTS
+    v = velocity(f, pts)
+    grad = fd_gradient(lambda p: potential(f, p), pts)
+    np.testing.assert_allclose(v, -grad, rtol=1e-6, atol=1e-7)
+
+
+def test_minus_grad_phi_fails_with_vortex() -> None:
+    """The vortex part is not in Phi: a guard that the test above can fail."""
+    f = make(OBSTACLES, k_t=1.0)
+    v = velocity(f, POINTS[:3])
+    grad = fd_gradient(lambda p: potential(f, p), POINTS[:3])
+    assert np.abs(v + grad).max() > 1e-2
+
+
+@pytest.mark.parametrize("goal", [QUASI, HARMONIC], ids=["quasi", "harmonic"])
+def test_analytic_jacobian_matches_finite_differences(goal: dict[str, Any]) -> None:
+    f = make(OBSTACLES, goal=goal, k_t=0.8, u=0.3, angle=-20.0)
+    pts = POINTS[:-1]
+    if goal is HARMONIC:  # central differences lose accuracy next to the 1/r singularity
+        pts = pts[np.hypot(*(pts - [0.2, 1.1]).T) > 0.05]
+    h = 1e-6
+    jac = jacobian(f, pts)
+    for j, e in enumerate(np.eye(2) * h):
+        col = (velocity(f, pts + e) - velocity(f, pts - e)) / (2 * h)
+        np.testing.assert_allclose(jac[..., :, j], col, rtol=1e-6, atol=1e-6)
+
+
+def test_jacobian_at_quasi_goal_is_minus_kg_k() -> None:
+    f = make([], goal=QUASI)
+    np.testing.assert_allclose(jacobian(f, np.array(QUASI["position"])),
+                               -QUASI["k_g"] * QUASI["k"] * np.eye(2), rtol=1e-12)
+    np.testing.assert_allclose(velocity(f, np.array(QUASI["position"])), [0.0, 0.0], atol=1e-15)
+
+
+def test_paper_velocity_values() -> None:
+    """Eq. 3/4 written out by hand at one point (q = 1, k_g = 1, k_t = 1, goal (0, 1))."""
+    f = make([{"position": [-0.1, 0.0]}, {"position": [0.1, 0.0]}], k_t=1.0,
+             goal={"position": [0.0, 1.0], "model": "harmonic"})
+    x, y = 0.3, -0.2
+    vx = ((x + 0.1) / ((x + 0.1) ** 2 + y**2) + (x - 0.1) / ((x - 0.1) ** 2 + y**2)
+          - x / (x**2 + (y - 1) ** 2) - y / ((x + 0.1) ** 2 + y**2) - y / ((x - 0.1) ** 2 + y**2))
+    vy = (y / ((x + 0.1) ** 2 + y**2) + y / ((x - 0.1) ** 2 + y**2)
+          - (y - 1) / (x**2 + (y - 1) ** 2) + (x + 0.1) / ((x + 0.1) ** 2 + y**2)
+          + (x - 0.1) / ((x - 0.1) ** 2 + y**2))
+    np.testing.assert_allclose(velocity(f, np.array([x, y])), [vx, vy], rtol=1e-13)
+
+
+@pytest.mark.parametrize("s", [0.0, 1e-8, 3e-3, 9.99e-3, 1e-2, 0.5, 1.0, 7.3, 40.0])
+def test_ein_matches_quadrature(s: float) -> None:
+    ref, _ = integrate.quad(lambda t: -math.expm1(-t) / t if t > 0 else 1.0, 0.0, s,
+                            epsabs=1e-15, epsrel=1e-13)
+    assert float(ein(s)) == pytest.approx(ref, rel=1e-12, abs=1e-15)
+
+
+def test_float32_potential_lookup_table_agrees() -> None:
+    f = make(OBSTACLES, goal=QUASI, u=0.2)
+    _, _, pts = grid_points(((-2, -2), (2, 2)), 64, 64, np.float64)
+    p64 = potential(f, pts)
+    p32 = potential(f, pts.astype(np.float32))
+    assert p32.dtype == np.float32
+    np.testing.assert_allclose(p32, p64, rtol=1e-5, atol=1e-5)
+
+
+def test_sample_grid_shapes_and_mask() -> None:
+    f = make(OBSTACLES, goal=QUASI)
+    g = sample_grid(f, ((-2, -2), (2, 2)), 30, 20)
+    assert g.xs.shape == (30,) and g.ys.shape == (20,)
+    assert g.velocity.shape == (20, 30, 2) and g.speed.shape == (20, 30)
+    assert g.potential.shape == (20, 30) and g.inside.shape == (20, 30)
+    assert g.velocity.dtype == np.float32
+    np.testing.assert_allclose(g.speed, np.hypot(g.velocity[..., 0], g.velocity[..., 1]))
+    _, _, pts = grid_points(((-2, -2), (2, 2)), 30, 20, np.float64)
+    np.testing.assert_array_equal(g.inside, inside_obstacles(f, pts))
+
+
+def test_inside_obstacles_circle_square_margin() -> None:
+    f = make([{"position": [0.0, 0.0], "radius": 0.1},
+              {"position": [1.0, 0.0], "radius": 0.1, "shape": "square"}])
+    pts = np.array([[0.09, 0.0], [0.11, 0.0], [1.09, 0.09], [1.11, 0.0], [1.12, 0.12]])
+    assert inside_obstacles(f, pts).tolist() == [True, False, True, False, False]
+    assert inside_obstacles(f, pts, margin=0.02).tolist() == [True, True, True, True, False]
+    assert inside_obstacles(f, pts.astype(np.float32)).tolist() == [True, False, True, False,
+                                                                    False]
+
+
+# ----------------------------------------------------------------------------- properties
+
+coord = st.floats(-1.5, 1.5, allow_nan=False)
+obstacle = st.fixed_dictionaries({
+    "position": st.tuples(coord, coord),
+    "q": st.floats(-2, 2, allow_nan=False),
+    "circulation": st.floats(-2, 2, allow_nan=False),
+    "radius": st.floats(0, 0.2, allow_nan=False),
+    "shape": st.sampled_from(["circle", "square"]),
+})
+points = st.lists(st.tuples(coord, coord), min_size=1, max_size=20).map(np.array)
+
+
+@settings(max_examples=40, deadline=None)
+@given(a=st.lists(obstacle, max_size=4), b=st.lists(obstacle, max_size=4), p=points,
+       k_t=st.floats(-2, 2, allow_nan=False))
+def test_superposition_is_linear(a: list[dict[str, Any]], b: list[dict[str, Any]],
+                                 p: np.ndarray, k_t: float) -> None:
+    fa, fb, fab = make(a, k_t=k_t), make(b, k_t=k_t), make(a + b, k_t=k_t)
+    sing = np.concatenate((fa.centres, fb.centres)).reshape(-1, 2)
+    if sing.size:
+        p = p[np.min(np.hypot(*(p[:, None] - sing[None]).transpose(2, 0, 1)), axis=1) > 1e-3]
+    vab, va, vb = velocity(fab, p), velocity(fa, p), velocity(fb, p)
+    scale = 1.0 + np.abs(va).max(initial=0) + np.abs(vb).max(initial=0)
+    np.testing.assert_allclose(vab, va + vb, atol=1e-12 * scale)
+    np.testing.assert_allclose(potential(fab, p), potential(fa, p) + potential(fb, p),
+                               atol=1e-9)
+    np.testing.assert_allclose(jacobian(fab, p), jacobian(fa, p) + jacobian(fb, p),
+                               atol=1e-9 * scale**2)
+
+
+@settings(max_examples=25, deadline=None)
+@given(obs=st.lists(obstacle, max_size=4), shape=st.sampled_from([(), (5,), (3, 4), (2, 1, 3)]),
+       model=st.sampled_from(["quasi-harmonic", "harmonic"]), seed=st.integers(0, 2**16))
+def test_any_batch_shape_and_dtype(obs: list[dict[str, Any]], shape: tuple[int, ...],
+                                   model: str, seed: int) -> None:
+    f = make(obs, goal={"position": [0.3, 1.7], "model": model, "k": 2.0}, k_t=0.7, u=0.2)
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-2, 2, (*shape, 2))
+    v = velocity(f, p)
+    assert v.shape == (*shape, 2) and v.dtype == np.float64
+    assert potential(f, p).shape == shape and speed(f, p).shape == shape
+    assert jacobian(f, p).shape == (*shape, 2, 2)
+    assert inside_obstacles(f, p).shape == shape
+    v32 = velocity(f, p.astype(np.float32))
+    assert v32.dtype == np.float32 and v32.shape == v.shape
+    flat = p.reshape(-1, 2)
+    np.testing.assert_allclose(velocity(f, flat).reshape(v.shape), v, rtol=1e-15, atol=0)
+    sing = singular_points(f)
+    far = np.ones(shape, dtype=bool)
+    if sing.size:
+        far = np.min(np.linalg.norm(p[..., None, :] - sing, axis=-1), axis=-1) > 0.05
+    scale = 1.0 + np.abs(v[far]).max(initial=0)
+    np.testing.assert_allclose(v32[far], v[far], rtol=1e-4, atol=1e-5 * scale)
+    np.testing.assert_allclose(potential(f, p.astype(np.float32))[far], potential(f, p)[far],
+                               rtol=1e-4, atol=1e-4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(obs=st.lists(obstacle, min_size=1, max_size=5), k_t=st.floats(-3, 3, allow_nan=False),
+       model=st.sampled_from(["quasi-harmonic", "harmonic"]))
+def test_finite_everywhere_including_singular_points(obs: list[dict[str, Any]], k_t: float,
+                                                     model: str) -> None:
+    goal = {"position": [1.9, 1.9], "model": model, "k": 5.0}
+    try:
+        f = make(obs, goal=goal, k_t=k_t, u=0.5)
+    except ValueError:  # the goal fell inside a generated body: not this test's concern
+        return
+    p = np.concatenate((singular_points(f), f.centres, [[1.9, 1.9]],
+                        grid_points(((-2, -2), (2, 2)), 9, 9, np.float64)[2].reshape(-1, 2)))
+    for dtype in (np.float64, np.float32):
+        q = p.astype(dtype)
+        assert np.isfinite(velocity(f, q)).all()
+        assert np.isfinite(potential(f, q)).all()
+        assert np.isfinite(speed(f, q)).all()
+    assert np.isfinite(jacobian(f, p)).all()
