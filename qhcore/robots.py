@@ -228,6 +228,8 @@ def car_footprint(pose: FloatArray, params: CarParams) -> FloatArray:
     """Centres ``(M, K, 2)`` of K circles of radius ``track / 2`` covering the body from the
     front axle (the state's point) back to the rear axle, spaced at most a radius apart."""
     k = max(2, math.ceil(params.wheelbase / params.footprint_radius) + 1)
-    frac = np.linspace(0.0, 1.0, k)
-    back = np.stack((np.cos(pose[:, 2]), np.sin(pose[:, 2])), axis=-1)  # (M, 2)
-    return pose[:, None, :2] - params.wheelbase * frac[None, :, None] * back[:, None, :]
+    offsets = params.wheelbase * np.linspace(0.0, 1.0, k)  # (K,) distance behind the front
+    out = np.empty((pose.shape[0], k, 2))
+    out[..., 0] = pose[:, 0, None] - offsets * np.cos(pose[:, 2])[:, None]
+    out[..., 1] = pose[:, 1, None] - offsets * np.sin(pose[:, 2])[:, None]
+    return out

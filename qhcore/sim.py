@@ -45,6 +45,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -129,6 +130,13 @@ class World:
         if k_t is not None:
             out = replace(out, field=out.field.with_(k_t=float(k_t)))
         return out
+
+    @cached_property
+    def goal_field(self) -> CompiledField:
+        """The field without its obstacles (goal and uniform flow only)."""
+        return self.field.with_(centres=np.zeros((0, 2)), q=np.zeros(0),
+                                circulation=np.zeros(0), radii=np.zeros(0),
+                                square=np.zeros(0, bool))
 
     @property
     def goal(self) -> tuple[float, float] | None:
@@ -258,27 +266,42 @@ def _footprint(world: World, pose: FloatArray) -> tuple[FloatArray, float]:
     return pose[:, None, :2], world.robot_radius
 
 
-def _clearance(world: World, pose: FloatArray) -> FloatArray:
+def _clearance(world: World, pose: FloatArray,
+               footprint: tuple[FloatArray, float] | None = None) -> FloatArray:
     """(M,) smallest gap between the footprint and any obstacle surface, units."""
     if world.field.n_obstacles == 0:
         return np.full(pose.shape[0], np.inf)
-    centres, radius = _footprint(world, pose)
+    centres, radius = _footprint(world, pose) if footprint is None else footprint
     f = world.field
     d = rb.surface_distance(f.centres, f.radii, f.square, centres)  # (M, K, N)
     return d.min(axis=(1, 2)) - radius
 
 
+def _obstacle_velocity(f: CompiledField, pts: FloatArray, weight: FloatArray) -> FloatArray:
+    """Sum over obstacles of ``w_i (q_i d + k_t c_i perp(d)) / |d|^2``, d = p - o_i (eq. 2):
+    the obstacle part of :func:`qhcore.field.velocity`, broadcast over (..., N) at once
+    (fast for few points and many obstacles, where field.velocity loops over obstacles)."""
+    d = pts[..., None, :] - f.centres  # (..., N, 2)
+    dx, dy = d[..., 0], d[..., 1]
+    inv = weight / np.maximum(dx * dx + dy * dy, f.core_radius**2)
+    c = f.k_t * f.circulation
+    return np.stack((((f.q * dx - c * dy) * inv).sum(-1), ((f.q * dy + c * dx) * inv).sum(-1)),
+                    axis=-1)
+
+
 def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
     """The obstacle + goal command (..., 2) the robot sees at points p (..., 2): each
     obstacle's terms weighted by the sensor weight of its surface distance (no human, no
-    speed cap). Its zeros are where a goal-seeking robot can stop."""
+    speed cap). Its zeros are where a goal-seeking robot can stop. Equals
+    ``field.velocity(world.field, p, obstacle_weight=w)``."""
     pts = np.asarray(p, dtype=np.float64)
     f = world.field
+    base = velocity(world.goal_field, pts).astype(np.float64, copy=False)  # goal + uniform
     if f.n_obstacles == 0:
-        return velocity(f, pts).astype(np.float64, copy=False)
+        return base
     d = rb.surface_distance(f.centres, f.radii, f.square, pts)
     w = rb.sensor_weight(d, world.sensor_range, world.sensor_fade)
-    return velocity(f, pts, obstacle_weight=w).astype(np.float64, copy=False)
+    return _obstacle_velocity(f, pts, w) + base
 
 
 def _human_terms(world: World, state: SimState) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -337,6 +360,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
     first_seen, dmin, dmax = state.first_seen_time, state.distance_min, state.distance_max
     band_time, h_hits = state.band_time, state.human_collisions
     hit_human = np.zeros(state.n, bool)
+    footprint = _footprint(world, pose)
     if world.human is not None and human is not None:
         hp = world.human
         h_now = human.position
@@ -349,7 +373,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
         dmax = np.where(seen, np.maximum(dmax, dist), dmax)
         in_band = (dist >= hp.safety_distance) & (dist <= hp.follow_distance)
         band_time = band_time + np.where(seen & in_band, dt, 0.0)
-        centres, radius = _footprint(world, pose)
+        centres, radius = footprint
         gap = np.hypot(centres[..., 0] - human.position[0],
                        centres[..., 1] - human.position[1]).min(axis=1)
         hit_human = gap < radius + hp.radius
@@ -361,7 +385,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
     else:
         at_goal = np.zeros(state.n, bool)
 
-    gap_ob = _clearance(world, pose)
+    gap_ob = _clearance(world, pose, footprint)
     min_clear = np.minimum(state.min_clearance, gap_ob)
     collided = crashed | (gap_ob < 0) | hit_human
     speed = np.hypot(vel[:, 0], vel[:, 1])
