@@ -338,8 +338,12 @@ def find_critical_points(
     already computed over the same bounds, is given: its velocities seed instead). A point
     counts when |v| <= ``tol`` * (local field scale); points within 1e-7 * extent of a
     singular point are never reported. ``rtol_kind`` is the relative tolerance of
-    :func:`classify`.
+    :func:`classify_many`. A field that is zero everywhere has no isolated critical points
+    and gives ``[]``.
     """
+    if (field.goal is None and field.uniform == (0.0, 0.0)
+            and not np.any(np.abs(field.q) + np.abs(field.k_t * field.circulation))):
+        return []  # v = 0 everywhere: no isolated critical points
     (x0, y0), (x1, y1) = ((float(bounds[0][0]), float(bounds[0][1])),
                           (float(bounds[1][0]), float(bounds[1][1])))
     extent = max(x1 - x0, y1 - y0)
