@@ -42,8 +42,8 @@ OBSTACLES = [
     {"position": [0.5, -0.3], "q": -0.3, "circulation": -0.5, "radius": 0.05, "shape": "square"},
     {"position": [0.1, 0.6], "q": 0.2, "circulation": 2.0, "radius": 0.0},
 ]
-QUASI = {"position": [0.2, 1.1], "model": "quasi-harmonic", "k_g": 1.3, "k": 3.0}
-HARMONIC = {"position": [0.2, 1.1], "model": "harmonic", "k_g": 1.3}
+QUASI: dict[str, Any] = {"position": [0.2, 1.1], "model": "quasi-harmonic", "k_g": 1.3, "k": 3.0}
+HARMONIC: dict[str, Any] = {"position": [0.2, 1.1], "model": "harmonic", "k_g": 1.3}
 # Points well away from every singular point (obstacle centres, the goal) but including
 # points near the quasi-harmonic goal, where its term changes shape.
 POINTS = np.array([[0.0, 0.0], [1.3, -1.1], [-1.2, 0.9], [0.21, 1.09], [0.25, 1.2],
