@@ -10,17 +10,21 @@ Its role in the command at a robot point ``p`` at distance ``r = |h - p|`` from 
     attraction  r > D_a:   k_h (1 - exp(-k_a rho^2)) / rho * e,   rho = r - D_a
                            (the quasi-harmonic goal of eq. 5 put on the circle D_a:
                            harmonic k_h / rho far away, fading linearly to 0 at D_a)
-    repulsion   r < D_s:   q_h (1 / r - 1 / D_s) * (-e)            (a source, zero at D_s)
+    repulsion   r < D_r:   q_h (1 / r - 1 / D_r) * (-e)            (a source, zero at D_r)
     matching    always:    + v_human                                 (the "same speed")
 
-with ``D_a = D_f - SETTLE_FRACTION (D_f - D_s)``: the attraction acts everywhere beyond
-the follow distance and ends a quarter of the band inside it, so a robot trailing a walking
-human settles *inside* the band instead of hovering on its outer edge (where it would be in
-and out of the band half the time). In the band the command is the human's own velocity plus
-the last bit of attraction, and the robot
-walks with it; a human walking towards a robot inside D_s pushes it back at its own speed
-plus the source. Sensing (in :mod:`qhcore.sim`): the human counts only inside the sensor
-range (a hard cut-off, which cannot chatter because the robot then drives to the *last
+with ``D_a = D_f - SETTLE_FRACTION (D_f - D_s)`` and ``D_r = D_s + SETTLE_FRACTION
+(D_f - D_s)``. So the attraction acts everywhere beyond the follow distance and the source
+everywhere inside the safety distance, and both end a quarter of the band inside it: in
+the middle of the band, ``D_r <= r <= D_a``, the command is exactly the human's velocity and
+the robot walks with it. Ending the terms exactly on the band's edges would put the robot's
+resting distance *on* the edge (a robot trailing a walking human would hover at D_f, one
+backing away from a human walking at it at D_s, in and out of the band half the time).
+A human walking towards a robot inside D_s pushes it back at the human's own speed plus
+the source, until it is back in the band.
+
+Sensing (in :mod:`qhcore.sim`): the human counts only inside the sensor range (a hard
+cut-off, which cannot chatter because the robot then drives to the *last
 seen* position, where the human just was, with the attraction alone: :func:`goto_command`).
 Before the human is first seen, the robot *searches* (:func:`search_command`): it drives at
 full speed to a circle round the robot's ``search_point`` (default: the centre of the
@@ -57,7 +61,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 SETTLE_FRACTION = 0.25
-"""Where the attraction ends, as a fraction of the band inside the follow distance."""
+"""How far inside the band (a fraction of its width) the attraction and the source end."""
 
 
 @dataclass(frozen=True)
@@ -159,8 +163,9 @@ def human_command(params: HumanParams, p: FloatArray, h: FloatArray,
     d_a = params.follow_distance - SETTLE_FRACTION * (
         params.follow_distance - params.safety_distance)
     attract = _attraction(r - d_a, params.attraction_gain, params.attraction_k)
-    repel = np.where(r < params.safety_distance,
-                     params.repulsion * (1.0 / r - 1.0 / params.safety_distance), 0.0)
+    d_r = params.safety_distance + SETTLE_FRACTION * (
+        params.follow_distance - params.safety_distance)
+    repel = np.where(r < d_r, params.repulsion * (1.0 / r - 1.0 / d_r), 0.0)
     return (attract - repel)[:, None] * e + h_velocity
 
 

@@ -194,7 +194,8 @@ class Human(_Frozen):
     """Shape constant of that attraction, 1/units^2 (like the goal's k, eq. 5)."""
     repulsion: Positive = 1.0
     """q_h of the human's source inside safety_distance, units^2/s: the command there is
-    q_h (1/r - 1/safety_distance) away from the human (zero at the safety distance)."""
+    q_h (1/r - 1/D_r) away from the human, zero at D_r a quarter of the band beyond the
+    safety distance (see :mod:`qhcore.human`)."""
     radius: NonNegative = 0.3
     """Body radius for collisions with the robot, units."""
 

@@ -65,23 +65,25 @@ def test_roles_attraction_matching_repulsion() -> None:
     p = _params()
     v_h = np.array([0.7, -0.2])
     h = np.array([0.0, 0.0])
-    r = np.array([20.0, 10.0, 9.0, 7.0, 5.0, 4.9, 2.0, 0.5])
+    r = np.array([20.0, 10.0, 9.0, 8.0, 7.0, 6.0, 4.9, 2.0, 0.5])
     pts = np.column_stack((r, np.zeros_like(r)))  # robots on +x: towards the human is -x
     u = hm.human_command(p, pts, h, v_h) - v_h
     d_a = 10.0 - hm.SETTLE_FRACTION * (10.0 - 5.0)
+    d_r = 5.0 + hm.SETTLE_FRACTION * (10.0 - 5.0)
+    assert (d_r, d_a) == (6.25, 8.75)
     rho = r - d_a
     attract = 60.0 * -np.expm1(-0.02 * rho**2) / rho
-    # Beyond the follow distance: the quasi-harmonic pull towards the human (sign and size).
-    np.testing.assert_allclose(u[:2, 0], -attract[:2], rtol=1e-12)
+    # Beyond the follow distance (and up to D_a): the quasi-harmonic pull (sign and size).
+    np.testing.assert_allclose(u[:3, 0], -attract[:3], rtol=1e-12)
     assert np.all(u[:3, 0] < 0) and np.all(u[:, 1] == 0.0)
-    # Inside the band below D_a (and at D_s): nothing but the human's own velocity.
+    # The middle of the band: nothing but the human's own velocity ("same speed").
     assert np.all(u[3:5] == 0.0)
-    # Inside the safety distance: a source pushing the robot away, zero at D_s.
-    np.testing.assert_allclose(u[5:, 0], 10.0 * (1 / r[5:] - 1 / 5.0), rtol=1e-12)
+    # Below D_r, and so everywhere inside the safety distance: a source pushing away.
+    np.testing.assert_allclose(u[5:, 0], 10.0 * (1 / r[5:] - 1 / d_r), rtol=1e-12)
     assert np.all(u[5:, 0] > 0)
-    # Continuous at D_s and at D_a.
+    # Continuous where the terms end.
     eps = 1e-7
-    edge = np.array([[5.0 - eps, 0.0], [5.0 + eps, 0.0], [d_a - eps, 0.0], [d_a + eps, 0.0]])
+    edge = np.array([[d_r - eps, 0.0], [d_r + eps, 0.0], [d_a - eps, 0.0], [d_a + eps, 0.0]])
     ue = hm.human_command(p, edge, h, np.zeros(2))
     assert np.abs(ue).max() < 1e-5
 

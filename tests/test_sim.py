@@ -1,0 +1,345 @@
+"""The simulation: the paper's claims as outcomes (Fig. 4, Fig. 6, future work), the step API,
+sensing, collisions, basin maps, and random scenes that never break."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from qhcore import human as hm
+from qhcore import robots as rb
+from qhcore import sim
+from qhcore.critical import find_critical_points
+from qhcore.field import compile_field
+from qhcore.scene import SceneError, parse_scene, resolve_scene
+
+
+def _world(name: str, **kw: Any) -> sim.World:
+    return sim.build_world(resolve_scene(name), **kw)
+
+
+# --- Fig. 4: trapped at k_t = 0, round the obstacles at k_t > 0 ------------------------------
+
+def test_trapped_at_the_axis_saddle_that_analyze_reports() -> None:
+    scene = resolve_scene("fig4_holonomic_trapped_kt0")
+    world = sim.build_world(scene)
+    res = sim.simulate(world, 30.0, 0.01)
+    out = sim.summary(world, res.final)
+    assert out["outcome"] == "stuck"
+    saddles = [c for c in find_critical_points(compile_field(scene), scene.bounds)
+               if c.kind == "saddle" and abs(c.position[0]) < 1e-6 and c.position[1] < -0.3]
+    assert len(saddles) == 1
+    assert saddles[0].position[1] == pytest.approx(-0.64, abs=0.01)  # DESIGN.md's number
+    np.testing.assert_allclose(out["final_position"], saddles[0].position, atol=1e-3)
+    assert out["collisions"] == 0
+    assert np.all(res.pose[:, 0] == 0.0), "on the axis the robot feels no sideways push"
+
+
+def test_goes_round_and_stops_at_the_goal_when_k_t_is_positive() -> None:
+    world = _world("fig4_holonomic_go_round")
+    assert world.field.k_t > 0
+    res = sim.simulate(world, 30.0, 0.01)
+    out = sim.summary(world, res.final)
+    assert out["outcome"] == "reached_goal"
+    assert out["final_speed"] < 0.01 * world.max_speed
+    assert out["collisions"] == 0 and out["min_clearance"] > 0
+    assert world.goal is not None and world.goal_radius is not None
+    assert math.dist(out["final_position"], world.goal) < world.goal_radius
+    # Round, not through: it leaves the axis by more than the obstacles' half width.
+    assert np.abs(res.pose[:, 0]).max() > 0.3
+    assert 10.0 < out["time"] < 30.0, "a classroom-sized run"
+    # It slows down smoothly into the goal (eq. 5): no jump in speed on the way in.
+    assert np.abs(np.diff(res.speed[1:])).max() < 0.05 * world.max_speed
+
+
+@pytest.mark.parametrize("k_t", [0.3, 1.0, 2.0])
+def test_reaches_the_goal_for_a_range_of_k_t(k_t: float) -> None:
+    world = _world("fig4_holonomic_go_round", k_t=k_t)
+    out = sim.summary(world, sim.simulate(world, 30.0, 0.01).final)
+    assert out["outcome"] == "reached_goal" and out["collisions"] == 0
+
+
+def test_seeing_every_obstacle_stops_the_robot_away_from_the_goal() -> None:
+    """Why the detection range matters (DESIGN.md): with an unlimited range the sources and
+    vortices shift the stable node away from the goal, and the robot stops there."""
+    scene = resolve_scene("fig4_holonomic_go_round")
+    assert scene.robot is not None
+    blind = scene.with_updates(robot=scene.robot.model_copy(update={"sensor_range": None}))
+    world = sim.build_world(blind, k_t=0.5)
+    out = sim.summary(world, sim.simulate(world, 30.0, 0.01).final)
+    assert out["outcome"] == "stuck"
+    assert world.goal is not None and math.dist(out["final_position"], world.goal) > 0.1
+
+
+def test_k_t_changed_between_steps_frees_a_trapped_robot() -> None:
+    """The sandbox's slider: trapped at k_t = 0, then k_t = 0.5 from the current state."""
+    world = _world("fig4_holonomic_trapped_kt0")
+    state = sim.initial_state(world)
+    for _ in range(1500):
+        state = sim.step(world, state, 0.01)
+    assert sim.STATUS_NAMES[state.status[0]] == "stuck"
+    world = world.with_(k_t=0.5)
+    for _ in range(3000):
+        state = sim.step(world, state, 0.01)
+        if state.status[0] == sim.REACHED_GOAL:
+            break
+    assert state.status[0] == sim.REACHED_GOAL
+    assert state.outcome[0] == sim.STUCK, "the first outcome stays latched"
+
+
+def test_step_is_pure_and_deterministic() -> None:
+    world = _world("fig6_car_follows_human")
+    s0 = sim.initial_state(world)
+    before = s0.pose.copy()
+    a = sim.step(world, sim.step(world, s0, 0.02), 0.02)
+    b = sim.step(world, sim.step(world, s0, 0.02), 0.02)
+    assert np.array_equal(s0.pose, before), "step does not touch its input"
+    assert np.array_equal(a.pose, b.pose) and a.t == b.t
+    with pytest.raises(AttributeError):
+        a.t = 3.0  # type: ignore[misc]
+
+
+def test_place_robot_and_human() -> None:
+    world = _world("fig6_car_follows_human")
+    s = sim.place_robot(sim.initial_state(world), (-50.0, 0.0))
+    s = sim.place_human(world, s, (-40.0, 0.0))
+    assert s.pose[0, :2].tolist() == [-50.0, 0.0]
+    assert s.human is not None and s.human.position.tolist() == [-40.0, 0.0]
+    s = sim.step(world, s, 0.02)
+    assert s.detected[0] and s.first_seen_time[0] == 0.0
+    with pytest.raises(ValueError, match="human"):
+        sim.place_human(_world("fig4_holonomic_go_round"), s, (0.0, 0.0))
+
+
+# --- sensing --------------------------------------------------------------------------------
+
+def test_obstacles_out_of_range_do_not_act() -> None:
+    world = _world("fig4_holonomic_go_round")
+    goal_only = sim.World(field=world.goal_field, bounds=world.bounds)
+    far = np.array([[0.0, 1.2], [1.3, 1.3]])  # more than 0.9 m from both obstacle surfaces
+    np.testing.assert_array_equal(sim.sensed_velocity(world, far),
+                                  sim.sensed_velocity(goal_only, far))
+    near = np.array([[0.0, -0.5]])
+    assert not np.allclose(sim.sensed_velocity(world, near), sim.sensed_velocity(goal_only, near))
+
+
+def test_search_before_seeing_and_last_seen_after_losing_the_human() -> None:
+    world = _world("fig6_car_follows_human")
+    s = sim.initial_state(world)
+    assert world.human is not None and s.human is not None
+    assert not s.seen[0]
+    patrol = hm.search_command(s.position, world.search_point, world.search_radius,
+                               world.max_speed)
+    np.testing.assert_allclose(sim.robot_command(world, s), rb.cap_speed(
+        patrol + sim.sensed_velocity(world, s.position), world.max_speed))
+    # Seen once at (-50, 30), now out of range: the command leads back there.
+    lost = replace(s, seen=np.array([True]), last_seen=np.array([[-50.0, 30.0]]))
+    u = sim.robot_command(world, lost)[0]
+    to_last = np.array([-50.0, 30.0]) - s.position[0]
+    assert u @ to_last / (np.linalg.norm(u) * np.linalg.norm(to_last)) > 0.99
+
+
+# --- Fig. 6: the car follows the human -------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def fig6() -> tuple[sim.World, sim.RunResult]:
+    world = _world("fig6_car_follows_human")
+    return world, sim.simulate(world, 150.0, 0.02)
+
+
+def test_car_follows_the_human_past_the_block(fig6: tuple[sim.World, sim.RunResult]) -> None:
+    world, res = fig6
+    out = sim.summary(world, res.final)
+    h = out["human"]
+    assert out["outcome"] == "reached_goal" and h["human_arrived"]
+    assert out["collisions"] == 0 and h["collisions"] == 0 and out["min_clearance"] > 1.0
+    # First seen after searching, at the edge of the sensor range.
+    assert h["first_detection_time"] > 5.0
+    assert h["max_distance"] == pytest.approx(world.sensor_range, abs=0.1)
+    # Inside the follow band most of the time after detection (measured: 0.974).
+    assert h["band_fraction"] >= 0.9
+    assert h["min_distance"] > 0.8 * h["safety_distance"]
+    assert out["r_min"] == pytest.approx(18.5)
+    assert res.human is not None
+    assert np.all(np.isfinite(res.pose))
+
+
+def test_car_matches_the_human_speed_in_the_band(fig6: tuple[sim.World, sim.RunResult]) -> None:
+    world, res = fig6
+    assert res.human is not None and world.human is not None
+    d = np.hypot(*(res.pose[:, :2] - res.human).T)
+    walking = np.r_[np.hypot(*np.diff(res.human, axis=0).T) > 0, False]
+    hp = world.human
+    width = hp.follow_distance - hp.safety_distance
+    # The middle of the band, where neither the attraction nor the source acts.
+    mid = ((d >= hp.safety_distance + hm.SETTLE_FRACTION * width)
+           & (d <= hp.follow_distance - hm.SETTLE_FRACTION * width) & walking)
+    assert mid.sum() > 1000
+    assert np.median(res.speed[mid]) == pytest.approx(hp.speed, rel=0.02)
+
+
+def test_car_steering_stays_within_limits(fig6: tuple[sim.World, sim.RunResult]) -> None:
+    world, res = fig6
+    assert world.car is not None
+    assert np.abs(res.pose[:, 3]).max() <= world.car.max_steer_rad + 1e-12
+    rate = np.abs(np.diff(res.pose[:, 3])) / 0.02
+    assert rate.max() <= world.car.max_steer_rate_rad + 1e-9
+    assert res.speed.max() <= world.max_speed + 1e-9
+
+
+def _towards_world() -> sim.World:
+    scene = resolve_scene("human_walks_back")
+    assert scene.human is not None
+    human = scene.human.model_copy(update={"position": (-22.0, 0.0),
+                                           "waypoints": ((-60.0, 0.0),)})
+    return sim.build_world(scene.with_updates(human=human))
+
+
+def test_car_reverses_when_the_human_walks_at_it_inside_the_safety_distance() -> None:
+    world = _towards_world()  # car at (-25, 0) facing +x, human 3 m ahead walking at it
+    assert world.human is not None
+    s = sim.initial_state(world)
+    dist, gears, xs = [], [], []
+    for _ in range(500):
+        s = sim.step(world, s, 0.02)
+        assert s.human is not None
+        dist.append(float(np.hypot(*(s.pose[0, :2] - s.human.position))))
+        gears.append(float(s.gear[0]))
+        xs.append(float(s.pose[0, 0]))
+    assert gears[5] == -1.0, "reverse engaged at once"
+    assert xs[-1] < -25.0 - 10.0, "it moved backwards (towards -x)"
+    assert abs(rb.wrap_angle(s.pose[0, 2])) < math.radians(10), "without turning round"
+    assert min(dist) > world.human.radius + 1.0 and s.outcome[0] != sim.COLLISION
+    assert world.human.safety_distance <= dist[-1] <= world.human.follow_distance
+
+
+def test_human_walks_back_scene_reverses_and_keeps_its_distance() -> None:
+    world = _world("human_walks_back")
+    res = sim.simulate(world, 100.0, 0.02)
+    out = sim.summary(world, res.final)
+    assert out["outcome"] == "reached_goal" and out["human"]["collisions"] == 0
+    forward = np.stack((np.cos(res.pose[:, 2]), np.sin(res.pose[:, 2])), -1)
+    vel = np.diff(res.pose[:, :2], axis=0) / 0.02
+    backwards = np.einsum("ij,ij->i", vel, forward[1:]) < -0.5
+    assert backwards.sum() * 0.02 > 30.0, "backs up for most of the human's walk back"
+    assert out["human"]["min_distance"] > out["human"]["safety_distance"]
+
+
+# --- collisions and outcomes ---------------------------------------------------------------
+
+def _point_scene(shape: str, **robot: Any) -> dict[str, Any]:
+    return {"name": "sink", "bounds": [[-2, -2], [2, 2]], "goal": {"position": [0.0, 1.5]},
+            "obstacles": [{"position": [0.0, 0.0], "q": -1.0, "radius": 0.3, "shape": shape}],
+            "robot": {"position": [0.0, -1.0], "max_speed": 1.0, **robot}}
+
+
+@pytest.mark.parametrize("shape", ["circle", "square"])
+def test_a_sink_pulls_the_robot_into_a_collision(shape: str) -> None:
+    world = sim.build_world(parse_scene(_point_scene(shape, radius=0.1)))
+    res = sim.simulate(world, 5.0, 0.01)
+    out = sim.summary(world, res.final)
+    assert out["outcome"] == "collision" and out["collisions"] == 1
+    # Stopped on contact: the footprint (radius 0.1) touches the body (half size 0.3).
+    assert res.pose[-1, 1] == pytest.approx(-0.4, abs=0.011)
+    assert out["min_clearance"] < 0
+
+
+def test_a_car_footprint_collides_with_a_square() -> None:
+    car = dict(model="car", heading_deg=90.0, wheelbase=0.3, track=0.2, wheel_radius=0.05,
+               max_steer_deg=30.0, max_steer_rate_deg=90.0)
+    world = sim.build_world(parse_scene(_point_scene("square", **car)))
+    out = sim.summary(world, sim.simulate(world, 10.0, 0.01).final)
+    assert out["outcome"] == "collision"
+    assert out["final_position"][1] == pytest.approx(-0.4, abs=0.02)
+
+
+def test_a_start_inside_an_obstacle_is_a_collision_at_t0() -> None:
+    world = _world("fig4_holonomic_go_round")
+    s = sim.initial_state(world, np.array([[0.1, 0.0], [0.0, -1.5]]))
+    assert s.outcome.tolist() == [sim.COLLISION, sim.RUNNING]
+
+
+def test_timeout_and_build_errors() -> None:
+    world = _world("fig4_holonomic_go_round")
+    out = sim.summary(world, sim.simulate(world, 1.0, 0.01).final)
+    assert out["outcome"] == "timeout" and out["time"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="robot"):
+        sim.build_world(resolve_scene("fig4_holonomic_go_round").with_updates(robot=None))
+
+
+# --- basin maps -----------------------------------------------------------------------------
+
+def test_basin_map_matches_single_runs() -> None:
+    world = _world("fig4_holonomic_trapped_kt0")
+    bm = sim.basin_map(world, 3, 8.0, 0.02, chunk=7)
+    assert bm.outcome.shape == (3, 3) and bm.time.shape == (3, 3)
+    assert sum(bm.counts().values()) == 9
+    for iy, y in enumerate(bm.ys):
+        for ix, x in enumerate(bm.xs):
+            single = sim.simulate(world, 8.0, 0.02, sim.initial_state(world, [[x, y]]))
+            assert bm.outcome[iy, ix] == single.final.outcome[0]
+            assert bm.time[iy, ix] == pytest.approx(single.final.outcome_time[0])
+
+
+def test_basin_axis_starts_are_stuck_at_k_t_0() -> None:
+    world = _world("fig4_holonomic_trapped_kt0")
+    bm = sim.basin_map(world, 5, 20.0, 0.02)  # x = 0 is the middle column
+    assert sim.STATUS_NAMES[bm.outcome[0, 2]] == "stuck"
+    assert sim.STATUS_NAMES[bm.outcome[0, 0]] == "reached_goal"
+
+
+# --- random scenes --------------------------------------------------------------------------
+
+obstacle = st.fixed_dictionaries({
+    "position": st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+    "q": st.floats(-0.5, 0.5), "circulation": st.floats(-1, 1),
+    "radius": st.floats(0.0, 0.4), "shape": st.sampled_from(["circle", "square"]),
+})
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(obs=st.lists(obstacle, min_size=0, max_size=4), k_t=st.floats(0, 2),
+       goal=st.tuples(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5)),
+       start=st.tuples(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5)),
+       car=st.booleans(), sensor=st.one_of(st.none(), st.floats(0.2, 3.0)),
+       with_human=st.booleans())
+def test_random_scenes_never_nan_and_never_inside_without_collision(
+    obs: list[dict[str, Any]], k_t: float, goal: tuple[float, float],
+    start: tuple[float, float], car: bool, sensor: float | None, with_human: bool,
+) -> None:
+    robot: dict[str, Any] = {"position": start, "max_speed": 1.0, "sensor_range": sensor,
+                             "heading_deg": 30.0, "radius": 0.05}
+    if car:
+        robot.update(model="car", wheelbase=0.3, track=0.2, wheel_radius=0.05,
+                     max_steer_deg=30.0, max_steer_rate_deg=90.0)
+    data: dict[str, Any] = {"name": "random", "bounds": [[-3, -3], [3, 3]],
+                            "field": {"k_t": k_t}, "obstacles": obs, "robot": robot,
+                            "goal": {"position": goal, "k": 4.0}}
+    if with_human:
+        data["human"] = {"position": goal, "speed": 0.5, "waypoints": [start],
+                         "follow_distance": 0.8, "safety_distance": 0.4, "radius": 0.05}
+    try:
+        scene = parse_scene(data)
+    except SceneError:
+        assume(False)
+        return
+    world = sim.build_world(scene)
+    state = sim.initial_state(world)
+    f = world.field
+    for _ in range(100):
+        state = sim.step(world, state, 0.02)
+        assert np.all(np.isfinite(state.pose)) and np.all(np.isfinite(state.velocity))
+        if f.n_obstacles:
+            pts = (rb.car_footprint(state.pose, world.car) if world.car is not None
+                   else state.pose[:, None, :2])
+            r_fp = world.car.footprint_radius if world.car is not None else 0.05
+            gap = rb.surface_distance(f.centres, f.radii, f.square, pts).min() - r_fp
+            if gap < 0:
+                assert state.outcome[0] == sim.COLLISION
+        assert state.speed[0] <= world.max_speed * (1 + 1e-9)
