@@ -1,0 +1,151 @@
+"""``qh-sandbox simulate`` and ``qh-sandbox basin``: the contract's JSON, CSV, PNG and errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app import cli_sim
+from app.main import main
+from qhcore import sim
+
+CONTRACT_KEYS = {"outcome", "time", "final_position", "final_speed", "min_clearance",
+                 "collisions", "human"}
+
+
+def _cli() -> list[str]:
+    beside = Path(sys.executable).parent / "qh-sandbox"
+    if beside.exists():
+        return [str(beside)]
+    exe = shutil.which("qh-sandbox")
+    return [exe] if exe else [sys.executable, "-m", "app.main"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*_cli(), *args], capture_output=True, text=True, timeout=120)
+
+
+def test_simulate_console_script_trapped_scene(tmp_path: Path) -> None:
+    out_csv = tmp_path / "run.csv"
+    proc = _run("simulate", "fig4_holonomic_trapped_kt0", "--json", "--csv", str(out_csv),
+                "--duration", "20")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert set(doc) >= CONTRACT_KEYS
+    assert doc["outcome"] == "stuck" and doc["human"] is None and doc["collisions"] == 0
+    assert doc["final_position"][0] == 0.0
+    assert doc["final_position"][1] == pytest.approx(-0.6407, abs=1e-3)
+    with out_csv.open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "x", "y", "theta_rad", "phi_rad", "speed", "human_x", "human_y"]
+    assert len(rows) - 1 == doc["steps"] + 1  # one row per step plus the start
+    assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(20.0)
+
+
+def test_simulate_main_with_overrides(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "fig4_holonomic_trapped_kt0", "--k-t", "0.5", "--dt", "0.02",
+                 "--duration", "30", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["outcome"] == "reached_goal" and doc["k_t"] == 0.5 and doc["dt"] == 0.02
+    assert doc["final_speed"] < 0.01 * 0.3
+
+
+def test_simulate_human_scene_reports_the_human(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    out_csv = tmp_path / "h.csv"
+    assert main(["simulate", "human_walks_back", "--duration", "5", "--json",
+                 "--csv", str(out_csv)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["outcome"] == "timeout" and doc["time"] == pytest.approx(5.0)
+    h = doc["human"]
+    assert {"first_detection_time", "min_distance", "max_distance", "time_in_band",
+            "band_fraction", "collisions"} <= set(h)
+    assert h["first_detection_time"] == 0.0 and doc["r_min"] == pytest.approx(18.5)
+    rows = list(csv.reader(out_csv.open()))
+    assert rows[1][6] != "" and float(rows[1][6]) == pytest.approx(-12.0)
+
+
+def test_basin_json_and_png(tmp_path: Path) -> None:
+    png = tmp_path / "basin.png"
+    proc = _run("basin", "fig4_holonomic_trapped_kt0", "--resolution", "5", "--duration",
+                "20", "--dt", "0.02", "--json", "--png", str(png))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["resolution"] == 5 and len(doc["outcome"]) == 5 and len(doc["outcome"][0]) == 5
+    assert sum(doc["counts"].values()) == 25
+    assert doc["outcome"][0][2] == "stuck", "the axis start below the obstacles is trapped"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _decode_png(data: bytes) -> np.ndarray:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, idat, size = 8, b"", (0, 0)
+    while pos < len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        tag, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        crc = int.from_bytes(data[pos + 8 + n:pos + 12 + n], "big")
+        assert zlib.crc32(tag + body) & 0xFFFFFFFF == crc
+        if tag == b"IHDR":
+            size = (int.from_bytes(body[:4], "big"), int.from_bytes(body[4:8], "big"))
+        elif tag == b"IDAT":
+            idat += body
+        pos += 12 + n
+    w, h = size
+    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(h, 1 + 3 * w)
+    assert np.all(raw[:, 0] == 0)
+    return raw[:, 1:].reshape(h, w, 3)
+
+
+def test_builtin_png_writer_without_matplotlib(tmp_path: Path) -> None:
+    outcome = np.array([[1, 2], [3, 4]], dtype=np.int8)  # [iy][ix], y up
+    res = sim.BasinResult(xs=np.array([0.0, 1.0]), ys=np.array([0.0, 1.0]), outcome=outcome,
+                          time=np.zeros((2, 2)))
+    path = tmp_path / "m.png"
+    assert cli_sim.write_outcome_png(path, res, use_matplotlib=False) == "builtin"
+    img = _decode_png(path.read_bytes())
+    assert img.shape == (400, 400, 3)
+    # Row 0 of the image is the top (largest y): outcomes 3 (collision) and 4 (timeout).
+    assert img[0, 0].tolist() == cli_sim.OUTCOME_RGB[3].tolist()
+    assert img[-1, -1].tolist() == cli_sim.OUTCOME_RGB[2].tolist()
+    assert img[-1, 0].tolist() == cli_sim.OUTCOME_RGB[1].tolist()
+
+
+def test_progress_bar_on_stderr() -> None:
+    import io
+
+    buf = io.StringIO()
+    bar = cli_sim._Progress(buf, "basin")
+    for f in (0.0, 0.5, 0.5, 1.0):
+        bar(f)
+    text = buf.getvalue()
+    assert text.count("\r") == 3 and text.endswith("100%\n")
+
+
+def test_errors_are_one_line_naming_the_key(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    bare = tmp_path / "no_robot.toml"
+    bare.write_text('name = "x"\ndescription = "d"\nbounds = [[0, 0], [1, 1]]\n')
+    proc = _run("simulate", str(bare), "--json")
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert len(proc.stderr.strip().splitlines()) == 1 and "robot" in proc.stderr
+    cases = [
+        (["basin", str(bare), "--json"], "robot"),
+        (["basin", "fig4_holonomic_go_round", "--resolution", "1"], "--resolution"),
+        (["simulate", "fig4_holonomic_go_round", "--dt", "5", "--duration", "1"], "--dt"),
+        (["simulate", "fig4_holonomic_go_round", "--dt", "-1"], "--dt"),
+        (["simulate", "no_such_scene", "--json"], "no_such_scene"),
+        (["simulate", "fig4_holonomic_go_round", "--csv", str(tmp_path / "no/dir.csv")],
+         "--csv"),
+    ]
+    for argv, key in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and key in err, (argv, err)
