@@ -123,7 +123,7 @@ def streamplot_full(field: Any, seeds: np.ndarray) -> Callable[[], None]:
     g = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     u = np.ma.masked_array(g.velocity[..., 0].astype(np.float64), mask=g.inside)
     v = np.ma.masked_array(g.velocity[..., 1].astype(np.float64), mask=g.inside)
-    fig, ax = plt.subplots()
+    _fig, ax = plt.subplots()
 
     def run() -> None:
         ax.clear()
