@@ -100,7 +100,8 @@ def streamplot_integration(field: Any, seeds: np.ndarray) -> Callable[[], int]:
         grid = msp.Grid(xs, ys)
         mask = msp.StreamMask(density)
         dmap = msp.DomainMap(grid, mask)
-        integrate = msp._get_integrator(u, v, dmap, 0.0, maxlength / 2.0, "both")
+        integrate = msp._get_integrator(  # type: ignore[attr-defined]
+            u, v, dmap, 0.0, maxlength / 2.0, "both")
         n_points = 0
         for x0, y0 in seeds:
             xg, yg = dmap.data2grid(x0 - grid.x_origin, y0 - grid.y_origin)
