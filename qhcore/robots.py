@@ -77,13 +77,17 @@ def surface_distance(
     Circles have radius ``radii``; squares are axis-aligned with half side ``radii``.
     Negative inside a body. Broadcasts over the points; no Python loop.
     """
-    pts = np.asarray(p, dtype=np.float64)[..., None, :]  # (..., 1, 2)
-    d = np.abs(pts - centres)  # (..., N, 2)
-    circle = np.hypot(d[..., 0], d[..., 1]) - radii
-    outside = np.maximum(d - radii[:, None], 0.0)
-    sq = np.hypot(outside[..., 0], outside[..., 1]) + np.minimum(
-        np.maximum(d[..., 0], d[..., 1]) - radii, 0.0)
-    return np.where(square, sq, circle)
+    pts = np.asarray(p, dtype=np.float64)
+    dx = np.abs(pts[..., 0, None] - centres[:, 0])  # (..., N)
+    dy = np.abs(pts[..., 1, None] - centres[:, 1])
+    if not square.any():
+        return np.sqrt(dx * dx + dy * dy) - radii
+    ox = np.maximum(dx - radii, 0.0)
+    oy = np.maximum(dy - radii, 0.0)
+    sq = np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(dx, dy) - radii, 0.0)
+    if square.all():
+        return sq
+    return np.where(square, sq, np.sqrt(dx * dx + dy * dy) - radii)
 
 
 def sensor_weight(distance: ArrayLike, sensor_range: float, fade: float) -> FloatArray:
