@@ -464,10 +464,83 @@ def sample_grid(
     ny: int = 200,
     dtype: type[np.floating] = np.float32,
 ) -> GridSample:
-    """Velocity, speed and Phi on an ``ny x nx`` grid over the bounds (float32 by default)."""
-    xs, ys, pts = grid_points(bounds, nx, ny, dtype)
-    v = velocity(field, pts)
+    """Velocity, speed and Phi on an ``ny x nx`` grid over the bounds (float32 by default).
+
+    Same values as :func:`velocity`, :func:`potential` and :func:`inside_obstacles` on
+    :func:`grid_points`, computed in one pass over the obstacles that shares the distances.
+    """
+    xs, ys, _ = grid_points(bounds, nx, ny, dtype)
+    dt = np.dtype(dtype)
+    f = dt.type
+    x = np.broadcast_to(xs[None, :], (ny, nx)).ravel()
+    y = np.broadcast_to(ys[:, None], (ny, nx)).ravel()
+    vx = np.full(x.shape, field.uniform[0], dtype=dt)
+    vy = np.full(x.shape, field.uniform[1], dtype=dt)
+    phi = x * f(-field.uniform[0])
+    phi -= f(field.uniform[1]) * y
+    inside = np.zeros(x.shape, dtype=bool)
+    dx, dy, r2, tmp = (np.empty_like(x) for _ in range(4))
+    hit = np.empty(x.shape, dtype=bool)
+    hit2 = np.empty(x.shape, dtype=bool)
+    core2 = f(field.core_radius**2)
+    for i in range(field.n_obstacles):
+        np.subtract(x, f(field.centres[i, 0]), out=dx)
+        np.subtract(y, f(field.centres[i, 1]), out=dy)
+        np.multiply(dx, dx, out=r2)
+        np.multiply(dy, dy, out=tmp)
+        r2 += tmp
+        r = f(field.radii[i])
+        if field.square[i]:
+            np.abs(dx, out=tmp)
+            np.less(tmp, r, out=hit)
+            np.abs(dy, out=tmp)
+            np.less(tmp, r, out=hit2)
+            hit &= hit2
+            inside |= hit
+        else:
+            np.less(r2, r * r, out=hit)
+            inside |= hit
+        np.maximum(r2, core2, out=r2)
+        np.log(r2, out=tmp)
+        tmp *= f(0.5 * field.q[i])
+        phi -= tmp
+        np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
+        qi = f(field.q[i])
+        ci = f(field.k_t * field.circulation[i])
+        np.multiply(dx, qi, out=tmp)
+        if ci:
+            tmp -= ci * dy
+        tmp *= r2
+        vx += tmp
+        np.multiply(dy, qi, out=tmp)
+        if ci:
+            tmp += ci * dx
+        tmp *= r2
+        vy += tmp
+    if field.goal is not None:
+        np.subtract(x, f(field.goal[0]), out=dx)
+        np.subtract(y, f(field.goal[1]), out=dy)
+        np.multiply(dx, dx, out=r2)
+        np.multiply(dy, dy, out=tmp)
+        r2 += tmp
+        if field.goal_model == "harmonic":
+            np.maximum(r2, core2, out=r2)
+            np.log(r2, out=tmp)
+            tmp *= f(0.5 * field.k_g)
+            phi += tmp
+            h = np.reciprocal(r2)
+        else:
+            s = r2 * f(field.k)
+            h = _quasi_h(s, r2, field.k)
+            e = _ein_fast32(s) if dt == np.float32 else ein(s)
+            phi += f(0.5 * field.k_g) * e.astype(dt, copy=False)
+        h *= f(field.k_g)
+        dx *= h
+        vx -= dx
+        dy *= h
+        vy -= dy
+    v = np.stack((vx, vy), axis=-1).reshape(ny, nx, 2)
     return GridSample(
-        xs=xs, ys=ys, velocity=v, speed=np.hypot(v[..., 0], v[..., 1]),
-        potential=potential(field, pts), inside=inside_obstacles(field, pts),
+        xs=xs, ys=ys, velocity=v, speed=np.hypot(vx, vy).reshape(ny, nx),
+        potential=phi.reshape(ny, nx), inside=inside.reshape(ny, nx),
     )

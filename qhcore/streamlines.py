@@ -268,8 +268,11 @@ def trace_streamlines(
     py = np.clip((s[seed_index, 1] - grid.y0) / grid.dy, 0.0, grid.nrows - 1)
     z = (px + 1j * py).astype(np.complex64)
     hd = (h * sign).astype(np.complex64)
+    hd15 = (1.5 * h * sign).astype(np.complex64)
+    hd05 = (0.5 * h * sign).astype(np.complex64)
     hist = np.empty((max_steps + 1, nl), dtype=np.complex64)
     hist[0] = z
+    z = hist[0]
     c0, c1, c2, c3 = grid.coef
     ncols = np.float32(grid.ncols)
     u_prev: NDArray[np.complex64] | None = None
@@ -298,12 +301,9 @@ def trace_streamlines(
         if u_prev is None:
             du = u * hd
         else:
-            du = u - u_prev
-            du *= 0.5
-            du += u
-            du *= hd
-        z = z + du
-        hist[it + 1] = z
+            du = u * hd15
+            du -= u_prev * hd05
+        z = np.add(z, du, out=hist[it + 1])
         u_prev = u
         if it % 16 == 15:
             # Early exit once every line has met a stop cell (checked in blocks).
@@ -320,17 +320,19 @@ def trace_streamlines(
     lines = np.arange(nl)
     kend = kh[np.minimum(lengths, done), lines]
     reason = np.where(stopped, grid.reason.take(kend, mode="clip"), _MAX_STEPS).astype(np.uint8)
-    valid = np.arange(done + 1)[:, None] < lengths[None, :]  # (T, L)
-    xy = hist.view(np.float32).reshape(done + 1, nl, 2)
-    xy = xy * np.array([grid.dx, grid.dy], dtype=np.float32) + np.array(
-        [grid.x0, grid.y0], dtype=np.float32)
-    xy[~valid] = np.nan
-    spd = grid.cell_speed.take(kh, mode="clip")
-    spd[~valid] = np.nan
-    points = np.full((nl, max_steps + 1, 2), np.nan, dtype=np.float32)
-    points[:, : done + 1] = xy.transpose(1, 0, 2)
-    speed = np.full((nl, max_steps + 1), np.nan, dtype=np.float32)
-    speed[:, : done + 1] = spd.T
+    nt = done + 1
+    invalid = np.arange(nt)[None, :] >= lengths[:, None]  # (L, T)
+    points = np.empty((nl, max_steps + 1, 2), dtype=np.float32)
+    body = points[:, :nt]
+    np.multiply(hist.view(np.float32).reshape(nt, nl, 2).transpose(1, 0, 2),
+                np.array([grid.dx, grid.dy], dtype=np.float32), out=body)
+    body += np.array([grid.x0, grid.y0], dtype=np.float32)
+    np.copyto(body, np.float32(np.nan), where=invalid[..., None])
+    points[:, nt:] = np.nan
+    speed = np.empty((nl, max_steps + 1), dtype=np.float32)
+    grid.cell_speed.take(kh.T, mode="clip", out=speed[:, :nt])
+    np.copyto(speed[:, :nt], np.float32(np.nan), where=invalid)
+    speed[:, nt:] = np.nan
     return Streamlines(points=points, speed=speed, lengths=lengths, seed_index=seed_index,
                        direction=sign, reason=reason, step=h)
 
