@@ -23,9 +23,18 @@ saddle leaves it when k_t is raised); only a collided robot stays where it crash
 
 Outcomes (DESIGN.md contract): ``reached_goal`` = inside the goal radius and slower than
 1 % of max_speed (human runs: the human has arrived, the robot is within follow_distance of
-it and slow); ``stuck`` = slower than 1 % of max_speed for 2 s while not at the goal;
-``collision`` = the footprint touches an obstacle or the human; ``timeout`` (set by
-:func:`simulate` / :func:`basin_map` at the end).
+it and slow); ``stuck`` = slower than 1 % of max_speed for 2 s while not at the goal (in
+human runs, waiting within follow_distance of the human or of its last seen position is not
+being stuck); ``collision`` = the footprint (holonomic: a circle of ``robot.radius``; car:
+circles of radius d/2 from front to rear axle) touches an obstacle (circle or square) or the
+human's body; a start inside an obstacle is a collision at t = 0; ``timeout`` (set by
+:func:`simulate` / :func:`basin_map` at the end). :func:`simulate` stops at reached_goal
+or collision but runs on after stuck (latched with its time), so the final position is
+where the robot is caught.
+
+Human runs: before the human is first seen the robot patrols a circle round
+``World.search_point``; once lost it drives to the last seen position (see
+:mod:`qhcore.human`). The goal term of the scene is not used (the human is the goal).
 
 Per step (explicit, deterministic): sense -> command -> move robots -> walk human -> check.
 The command is the field at the robot's point with each obstacle weighted by its sensor
