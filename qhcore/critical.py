@@ -385,13 +385,12 @@ def find_critical_points(
             found.append(trial[conv] + _newton_step(field, trial[conv], v[conv], w1[conv],
                                                     gs[:, conv]))
         better = rel < best  # False for NaN
-        base[better] = trial[better]
-        best[better] = rel[better]
-        newton = _newton_step(field, trial[better], v[better], w1[better], gs[:, better])
-        limit = np.minimum(0.5 * near[better], max_step)
+        newton = _newton_step(field, trial, v, w1, gs)
+        limit = np.minimum(0.5 * near, max_step)
         newton *= np.minimum(1.0, limit / np.maximum(np.abs(newton), 1e-300))
-        step[better] = newton
-        step[~better] *= 0.5
+        base = np.where(better, trial, base)
+        best = np.where(better, rel, best)
+        step = np.where(better, newton, 0.5 * step)
         keep = ~conv & (base.real >= lo[0]) & (base.real <= hi[0]) & (
             base.imag >= lo[1]) & (base.imag <= hi[1])
         # Newton converges quadratically near a root: a seed still far off after a few
