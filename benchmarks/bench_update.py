@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -67,6 +68,7 @@ def bench_scene(n_obstacles: int) -> Any:
 
 def update(field: Any, seeds: np.ndarray) -> dict[str, float]:
     """One full update; returns the stage times in ms (and keeps nothing)."""
+    c0 = time.process_time()
     t0 = time.perf_counter()
     grid = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     t1 = time.perf_counter()
@@ -76,9 +78,11 @@ def update(field: Any, seeds: np.ndarray) -> dict[str, float]:
     t2 = time.perf_counter()
     cps = find_critical_points(field, BOUNDS, sample=grid)
     t3 = time.perf_counter()
+    c3 = time.process_time()
     del segments, speeds, cps
     return {"field_ms": (t1 - t0) * 1e3, "streamlines_ms": (t2 - t1) * 1e3,
-            "critical_ms": (t3 - t2) * 1e3, "update_ms": (t3 - t0) * 1e3}
+            "critical_ms": (t3 - t2) * 1e3, "update_ms": (t3 - t0) * 1e3,
+            "update_cpu_ms": (c3 - c0) * 1e3}
 
 
 def streamplot_integration(field: Any, seeds: np.ndarray) -> Callable[[], int]:
@@ -163,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         for k, val in update(field, seeds).items():
             stages.setdefault(k, []).append(val)
     med = {k: statistics.median(v) for k, v in stages.items()}
+    best = {k: min(v) for k, v in stages.items()}
 
     grid = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     lines = trace_streamlines(field, seeds, BOUNDS, grid=flow_grid(
@@ -178,20 +183,25 @@ def main(argv: list[str] | None = None) -> int:
     speedup = peer_ms / med["streamlines_ms"]
 
     rows = [
-        ("field (200x200 velocity, speed, Phi, mask)", med["field_ms"]),
+        ("field (200x200 velocity, speed, Phi, mask)", med["field_ms"], best["field_ms"]),
         (f"streamlines ({len(seeds)} seeds x 2 directions, <= {MAX_STEPS} steps, segments)",
-         med["streamlines_ms"]),
-        (f"critical points ({n_cps} found)", med["critical_ms"]),
-        ("whole update", med["update_ms"]),
-        ("matplotlib streamplot, integration only (same seeds/step)", peer_ms),
-        ("matplotlib Axes.streamplot, whole call (Agg)", full_ms),
+         med["streamlines_ms"], best["streamlines_ms"]),
+        (f"critical points ({n_cps} found)", med["critical_ms"], best["critical_ms"]),
+        ("whole update", med["update_ms"], best["update_ms"]),
+        ("whole update, CPU time of this process", med["update_cpu_ms"],
+         best["update_cpu_ms"]),
+        ("matplotlib streamplot, integration only (same seeds/step)", peer_ms, math.nan),
+        ("matplotlib Axes.streamplot, whole call (Agg)", full_ms, math.nan),
     ]
-    print(f"qh-sandbox update benchmark: {args.obstacles} obstacles, median of {args.runs} "
-          f"runs (streamplot: {args.peer_runs}); python {platform.python_version()}, "
-          f"numpy {np.__version__}, {os.cpu_count()} CPUs")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    print(f"qh-sandbox update benchmark: {args.obstacles} obstacles, {args.runs} runs "
+          f"(streamplot: {args.peer_runs}); python {platform.python_version()}, "
+          f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}")
     width = max(len(r[0]) for r in rows)
-    for name, ms in rows:
-        print(f"  {name:<{width}}  {ms:9.2f} ms")
+    print(f"  {'stage':<{width}}  {'median':>9}     {'best':>9}")
+    for name, ms, low in rows:
+        low_text = f"{low:9.2f} ms" if low == low else ""
+        print(f"  {name:<{width}}  {ms:9.2f} ms  {low_text}")
     print(f"  streamline points: ours {n_points}, streamplot {peer_points}; "
           f"speed-up over streamplot {speedup:.1f}x (target >= 30x); "
           f"update target < 16 ms: {'met' if med['update_ms'] < 16 else 'NOT met'}")
@@ -202,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
         "critical_ms": round(med["critical_ms"], 3),
         "streamplot_ms": round(peer_ms, 3),
         "streamplot_full_ms": round(full_ms, 3),
+        "update_cpu_ms": round(med["update_cpu_ms"], 3),
+        "update_best_ms": round(best["update_ms"], 3),
+        "load_average": round(load, 2),
         "speedup": round(speedup, 2),
         "obstacles": args.obstacles,
         "seeds": len(seeds),
