@@ -249,7 +249,10 @@ def trace_streamlines(
     s = np.asarray(seeds, dtype=np.float64).reshape(-1, 2)
     if grid is None:
         (bx0, by0), (bx1, by1) = bounds
-        cell = max((bx1 - bx0), (by1 - by0)) / max(resolution - 1, 1)
+        if sample is not None:
+            cell = max(float(sample.xs[1] - sample.xs[0]), float(sample.ys[1] - sample.ys[0]))
+        else:
+            cell = max((bx1 - bx0), (by1 - by0)) / max(resolution - 1, 1)
         h0 = cell if step is None else float(step)
         pad = max(3, math.ceil(2 * h0 / cell) + 2)
         grid = flow_grid(field, bounds, resolution=resolution, sample=sample,

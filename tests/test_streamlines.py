@@ -199,3 +199,12 @@ def test_any_seed_count_and_off_grid_seeds(n: int, steps: int, direction: str, x
         assert np.all(lines.lengths[lines.seed_index == len(seeds) - 1] == 0)
     pts = lines.points[lines.valid]
     assert np.all((pts >= -1 - 1e-6) & (pts <= 1 + 1e-6))
+
+
+@pytest.mark.parametrize("n", [40, 200, 401])
+def test_any_display_grid_resolution_with_a_long_step(n: int) -> None:
+    f = make(u=1.0, angle=90.0)
+    g = sample_grid(f, B, n, n)
+    lines = trace_streamlines(f, [[0.0, 0.0]], B, step=0.03, sample=g)
+    assert lines.lengths.tolist() == [34, 34]  # 0 -> 0.99 and 0 -> -0.99 in steps of 0.03
+    np.testing.assert_allclose(lines.points[0, 33], [0.0, 0.99], atol=1e-5)
