@@ -287,9 +287,9 @@ def trace_streamlines(
     for it in range(max_steps):
         zz = z.view(np.float32)
         fl = np.floor(zz)
-        f = zz - fl
-        fx = f[0::2].astype(np.complex64)
-        fy = f[1::2].astype(np.complex64)
+        fc = (zz - fl).astype(np.complex64)
+        fx = fc[0::2]
+        fy = fc[1::2]
         kf = fl[1::2] * ncols
         kf += fl[0::2]
         k = kf.astype(np.intp)
@@ -308,9 +308,9 @@ def trace_streamlines(
             du -= u_prev * hd05
         z = np.add(z, du, out=hist[it + 1])
         u_prev = u
-        if it % 16 == 15:
+        if it % 32 == 31:
             # Early exit once every line has met a stop cell (checked in blocks).
-            kb = _cells(grid, hist[it - 15: it + 2])
+            kb = _cells(grid, hist[it - 31: it + 2])
             alive &= grid.ok.take(kb, mode="clip").all(axis=0)
             if not alive.any():
                 done = it + 1
