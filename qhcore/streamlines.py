@@ -14,14 +14,18 @@ A line stops (per line, independently) when it reaches
   cell of the surface),
 * the goal (a cell whose centre lies within ``goal_radius``, or the cell holding the goal),
 * the bounds (a cell not wholly inside them),
-* stagnation: a cell where the grid speed is below ``min_speed`` or where the corner
-  directions disagree (|mean of the four unit vectors| < 0.5): a critical point or a
-  singular point is within about a cell,
+* stagnation: a cell whose four corner speeds are all at or below ``min_speed`` (units/s,
+  default 0), or whose corner directions disagree (|mean of the four unit vectors| < 0.5):
+  a critical point or a singular point is within about a cell,
 * or after ``max_steps`` steps.
 
 The point that triggers the stop is not part of the line, so lines never enter bodies or
 leave the bounds (to within the cell size). Both directions from each seed are traced by
 default: lines ``0..n-1`` go downstream (along v), lines ``n..2n-1`` upstream.
+
+Cost: about 20 numpy calls per step on arrays of one entry per line, whatever the number
+of obstacles (200 seeds, both directions, 200 steps: a few ms), plus one pass over the
+grid to build the :class:`FlowGrid` (reuse it when only the seeds change).
 
 >>> from qhcore.scene import parse_scene
 >>> from qhcore.field import compile_field
