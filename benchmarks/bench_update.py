@@ -66,14 +66,15 @@ def bench_scene(n_obstacles: int) -> Any:
     })
 
 
-def update(field: Any, seeds: np.ndarray) -> dict[str, float]:
+def update(field: Any, seeds: np.ndarray, interpolation: str = "bilinear") -> dict[str, float]:
     """One full update; returns the stage times in ms (and keeps nothing)."""
     c0 = time.process_time()
     t0 = time.perf_counter()
     grid = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     t1 = time.perf_counter()
     fg = flow_grid(field, BOUNDS, sample=grid, goal_radius=GOAL_RADIUS)
-    lines = trace_streamlines(field, seeds, BOUNDS, grid=fg, max_steps=MAX_STEPS)
+    lines = trace_streamlines(field, seeds, BOUNDS, grid=fg, max_steps=MAX_STEPS,
+                              interpolation=interpolation)  # type: ignore[arg-type]
     segments, speeds = line_segments(lines)
     t2 = time.perf_counter()
     cps = find_critical_points(field, BOUNDS, sample=grid)
@@ -168,6 +169,12 @@ def main(argv: list[str] | None = None) -> int:
             stages.setdefault(k, []).append(val)
     med = {k: statistics.median(v) for k, v in stages.items()}
     best = {k: min(v) for k, v in stages.items()}
+    near_stages: dict[str, list[float]] = {}
+    for _ in range(args.runs):
+        for k, val in update(field, seeds, "nearest").items():
+            near_stages.setdefault(k, []).append(val)
+    near = {k: statistics.median(v) for k, v in near_stages.items()}
+    near_best = {k: min(v) for k, v in near_stages.items()}
 
     grid = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     lines = trace_streamlines(field, seeds, BOUNDS, grid=flow_grid(
@@ -190,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         ("whole update", med["update_ms"], best["update_ms"]),
         ("whole update, CPU time of this process", med["update_cpu_ms"],
          best["update_cpu_ms"]),
+        ("streamlines, interpolation='nearest' (preview mode)", near["streamlines_ms"],
+         near_best["streamlines_ms"]),
+        ("whole update with 'nearest' streamlines", near["update_ms"], near_best["update_ms"]),
         ("matplotlib streamplot, integration only (same seeds/step)", peer_ms, math.nan),
         ("matplotlib Axes.streamplot, whole call (Agg)", full_ms, math.nan),
     ]
@@ -213,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         "streamplot_ms": round(peer_ms, 3),
         "streamplot_full_ms": round(full_ms, 3),
         "update_cpu_ms": round(med["update_cpu_ms"], 3),
+        "streamlines_nearest_ms": round(near["streamlines_ms"], 3),
+        "update_nearest_ms": round(near["update_ms"], 3),
         "update_best_ms": round(best["update_ms"], 3),
         "load_average": round(load, 2),
         "speedup": round(speedup, 2),

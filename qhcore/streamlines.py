@@ -229,6 +229,97 @@ def _cells(grid: FlowGrid, z: NDArray[np.complex64]) -> NDArray[np.intp]:
     return np.maximum(kf, -1.0, out=kf).astype(np.intp)
 
 
+def _all_stopped(grid: FlowGrid, block: NDArray[np.complex64], alive: NDArray[np.bool_]) -> bool:
+    """Update ``alive`` (L,) with a block (B, L) of history; True once no line is alive."""
+    alive &= grid.ok.take(_cells(grid, block), mode="clip").all(axis=0)
+    return not alive.any()
+
+
+def _run_bilinear(
+    grid: FlowGrid, hist: NDArray[np.complex64], hd: NDArray[np.complex64],
+    hd15: NDArray[np.complex64], hd05: NDArray[np.complex64], max_steps: int,
+) -> tuple[NDArray[np.complex64], int]:
+    """The AB2 loop on the bilinear direction; fills ``hist`` (S + 1, L) from row 0."""
+    # One Adams-Bashforth-2 step per pass: z += h (3/2 u_n - 1/2 u_{n-1}) (Euler first).
+    # Lines are not frozen when they stop: where each one stopped is read afterwards from
+    # the whole history at once, which keeps the loop to a few array operations.
+    c0, c1, c2, c3 = grid.coef
+    ncols = np.float32(grid.ncols)
+    alive = np.ones(hist.shape[1], dtype=bool)
+    z = hist[0]
+    u_prev: NDArray[np.complex64] | None = None
+    for it in range(max_steps):
+        zz = z.view(np.float32)
+        fl = np.floor(zz)
+        fc = (zz - fl).astype(np.complex64)
+        fx = fc[0::2]
+        fy = fc[1::2]
+        kf = fl[1::2] * ncols
+        kf += fl[0::2]
+        k = kf.astype(np.intp)
+        u = c3.take(k, mode="clip")
+        u *= fy
+        u += c1.take(k, mode="clip")
+        u *= fx
+        u += c0.take(k, mode="clip")
+        t = c2.take(k, mode="clip")
+        t *= fy
+        u += t
+        if u_prev is None:
+            du = u * hd
+        else:
+            du = u * hd15
+            du -= u_prev * hd05
+        z = np.add(z, du, out=hist[it + 1])
+        u_prev = u
+        if it % 32 == 31 and _all_stopped(grid, hist[it - 31: it + 2], alive):
+            return hist[: it + 2], it + 1
+    return hist, max_steps
+
+
+def _run_nearest(
+    grid: FlowGrid, hist: NDArray[np.complex64], hd15: NDArray[np.complex64],
+    hd05: NDArray[np.complex64], max_steps: int,
+) -> tuple[NDArray[np.complex64], int]:
+    """The AB2 loop on the nearest node of a 2x finer grid; ``hist`` as in bilinear."""
+    c0, c1, c2, c3 = (c.reshape(grid.nrows, grid.ncols) for c in grid.coef)
+    fine = np.empty((2 * grid.nrows, 2 * grid.ncols), dtype=np.complex64)
+    fine[0::2, 0::2] = c0
+    fine[0::2, 1::2] = c0 + 0.5 * c1
+    fine[1::2, 0::2] = c0 + 0.5 * c2
+    fine[1::2, 1::2] = fine[0::2, 1::2] + 0.5 * c2 + 0.25 * c3
+    tab = fine.reshape(-1)
+    ncf = np.float32(2 * grid.ncols)
+    # Fine coordinates w = 2 z + (1 + i) / 2: floor(w) is the nearest fine node.
+    off = np.complex64(0.5 + 0.5j)
+    hist[0] = hist[0] * np.float32(2.0) + off
+    a15, a05 = hd15 * np.float32(2.0), hd05 * np.float32(2.0)
+    alive = np.ones(hist.shape[1], dtype=bool)
+    w = hist[0]
+    u_prev = np.zeros(hist.shape[1], dtype=np.complex64)  # set at step 0 (Euler start)
+    done = max_steps
+    for it in range(max_steps):
+        fl = np.floor(w.view(np.float32))
+        kf = fl[1::2] * ncf
+        kf += fl[0::2]
+        u = tab.take(kf.astype(np.intp), mode="clip")
+        if it == 0:
+            u_prev = u
+        du = u * a15
+        du -= u_prev * a05
+        w = np.add(w, du, out=hist[it + 1])
+        u_prev = u
+        if it % 32 == 31:
+            block = (hist[it - 31: it + 2] - off) * np.float32(0.5)
+            if _all_stopped(grid, block, alive):
+                done = it + 1
+                break
+    hist = hist[: done + 1]
+    hist -= off
+    hist *= np.float32(0.5)
+    return hist, done
+
+
 def trace_streamlines(
     field: CompiledField,
     seeds: ArrayLike,
@@ -242,6 +333,7 @@ def trace_streamlines(
     resolution: int = 200,
     goal_radius: float = 0.0,
     min_speed: float = 0.0,
+    interpolation: Literal["bilinear", "nearest"] = "bilinear",
 ) -> Streamlines:
     """Trace streamlines from ``seeds`` (n, 2) units through the field over ``bounds``.
 
@@ -249,6 +341,13 @@ def trace_streamlines(
     :func:`flow_grid` (else one is built from ``sample`` or at ``resolution``; see
     :func:`flow_grid` for ``goal_radius`` and ``min_speed``). ``direction="both"`` gives 2n
     lines (downstream then upstream), otherwise n.
+
+    ``interpolation="bilinear"`` (default) interpolates the direction inside each cell
+    (second order). ``"nearest"`` takes the direction at the nearest node of a grid twice
+    as fine (the bilinear values at half-cell spacing, built once per call): about half
+    the operations per step, first order (lines typically within 0.1-0.3 cell of the
+    bilinear ones; exact for a uniform flow), for previews while dragging. Stop rules are
+    the same.
     """
     s = np.asarray(seeds, dtype=np.float64).reshape(-1, 2)
     if grid is None:
@@ -279,47 +378,12 @@ def trace_streamlines(
     hd05 = (0.5 * h * sign).astype(np.complex64)
     hist = np.empty((max_steps + 1, nl), dtype=np.complex64)
     hist[0] = z
-    z = hist[0]
-    c0, c1, c2, c3 = grid.coef
-    ncols = np.float32(grid.ncols)
-    u_prev: NDArray[np.complex64] | None = None
-    alive = np.ones(nl, dtype=bool)
-    done = max_steps
-    # One Adams-Bashforth-2 step per pass: z += h (3/2 u_n - 1/2 u_{n-1}) (Euler first).
-    # Lines are not frozen when they stop: where each one stopped is read afterwards from
-    # the whole history at once, which keeps the loop to a dozen array operations.
-    for it in range(max_steps):
-        zz = z.view(np.float32)
-        fl = np.floor(zz)
-        fc = (zz - fl).astype(np.complex64)
-        fx = fc[0::2]
-        fy = fc[1::2]
-        kf = fl[1::2] * ncols
-        kf += fl[0::2]
-        k = kf.astype(np.intp)
-        u = c3.take(k, mode="clip")
-        u *= fy
-        u += c1.take(k, mode="clip")
-        u *= fx
-        u += c0.take(k, mode="clip")
-        t = c2.take(k, mode="clip")
-        t *= fy
-        u += t
-        if u_prev is None:
-            du = u * hd
-        else:
-            du = u * hd15
-            du -= u_prev * hd05
-        z = np.add(z, du, out=hist[it + 1])
-        u_prev = u
-        if it % 32 == 31:
-            # Early exit once every line has met a stop cell (checked in blocks).
-            kb = _cells(grid, hist[it - 31: it + 2])
-            alive &= grid.ok.take(kb, mode="clip").all(axis=0)
-            if not alive.any():
-                done = it + 1
-                break
-    hist = hist[: done + 1]
+    if interpolation == "nearest":
+        hist, done = _run_nearest(grid, hist, hd15, hd05, max_steps)
+    elif interpolation == "bilinear":
+        hist, done = _run_bilinear(grid, hist, hd, hd15, hd05, max_steps)
+    else:
+        raise ValueError(f"interpolation must be 'bilinear' or 'nearest', got {interpolation!r}")
     kh = _cells(grid, hist)  # (T, L)
     okh = grid.ok.take(kh, mode="clip")
     stopped = ~okh.all(axis=0)
