@@ -378,31 +378,34 @@ def trace_streamlines(
     hd05 = (0.5 * h * sign).astype(np.complex64)
     hist = np.empty((max_steps + 1, nl), dtype=np.complex64)
     hist[0] = z
+    done: int
     if interpolation == "nearest":
         hist, done = _run_nearest(grid, hist, hd15, hd05, max_steps)
     elif interpolation == "bilinear":
         hist, done = _run_bilinear(grid, hist, hd, hd15, hd05, max_steps)
     else:
         raise ValueError(f"interpolation must be 'bilinear' or 'nearest', got {interpolation!r}")
-    kh = _cells(grid, hist)  # (T, L)
-    okh = grid.ok.take(kh, mode="clip")
-    stopped = ~okh.all(axis=0)
-    lengths = np.where(stopped, np.argmin(okh, axis=0), done + 1).astype(np.int64)
-    lines = np.arange(nl)
-    kend = kh[np.minimum(lengths, done), lines]
-    reason = np.where(stopped, grid.reason.take(kend, mode="clip"), _MAX_STEPS).astype(np.uint8)
     nt = done + 1
+    ht = np.ascontiguousarray(hist.T)  # (L, T): one transpose, then contiguous passes
+    kh = _cells(grid, ht)
+    okh = grid.ok.take(kh, mode="clip")
+    first_bad = np.argmin(okh, axis=1)
+    stopped = ~okh[np.arange(nl), first_bad]
+    lengths = np.where(stopped, first_bad, nt).astype(np.int64)
+    kend = kh[np.arange(nl), np.minimum(lengths, done)]
+    reason = np.where(stopped, grid.reason.take(kend, mode="clip"), _MAX_STEPS).astype(np.uint8)
     invalid = np.arange(nt)[None, :] >= lengths[:, None]  # (L, T)
     points = np.empty((nl, max_steps + 1, 2), dtype=np.float32)
     body = points[:, :nt]
-    np.multiply(hist.view(np.float32).reshape(nt, nl, 2).transpose(1, 0, 2),
+    np.multiply(ht.view(np.float32).reshape(nl, nt, 2),
                 np.array([grid.dx, grid.dy], dtype=np.float32), out=body)
     body += np.array([grid.x0, grid.y0], dtype=np.float32)
-    np.copyto(body, np.float32(np.nan), where=invalid[..., None])
+    body[invalid] = np.nan
     points[:, nt:] = np.nan
     speed = np.empty((nl, max_steps + 1), dtype=np.float32)
-    grid.cell_speed.take(kh.T, mode="clip", out=speed[:, :nt])
-    np.copyto(speed[:, :nt], np.float32(np.nan), where=invalid)
+    spd = grid.cell_speed.take(kh, mode="clip")
+    spd[invalid] = np.nan
+    speed[:, :nt] = spd
     speed[:, nt:] = np.nan
     return Streamlines(points=points, speed=speed, lengths=lengths, seed_index=seed_index,
                        direction=sign, reason=reason, step=h)
