@@ -146,41 +146,18 @@ def velocity(
     dtype = pts.dtype
     shape = pts.shape[:-1]
     flat = pts.reshape(-1, 2)  # 0-d inputs would turn the in-place temporaries into scalars
-    x, y = flat[:, 0], flat[:, 1]
+    # Contiguous coordinates: every per-obstacle pass below reads them again.
+    x, y = np.ascontiguousarray(flat[:, 0]), np.ascontiguousarray(flat[:, 1])
     vx = np.full(x.shape, field.uniform[0], dtype=dtype)
     vy = np.full(x.shape, field.uniform[1], dtype=dtype)
     if field.n_obstacles:
         w = None if obstacle_weight is None else np.broadcast_to(
             np.asarray(obstacle_weight, dtype=dtype), (*shape, field.n_obstacles)
         ).reshape(-1, field.n_obstacles)
-        dx = np.empty_like(x)
-        dy = np.empty_like(x)
-        r2 = np.empty_like(x)
-        tmp = np.empty_like(x)
-        core2 = field.core_radius**2
-        for i in range(field.n_obstacles):
-            np.subtract(x, dtype.type(field.centres[i, 0]), out=dx)
-            np.subtract(y, dtype.type(field.centres[i, 1]), out=dy)
-            np.multiply(dx, dx, out=r2)
-            np.multiply(dy, dy, out=tmp)
-            r2 += tmp
-            np.maximum(r2, core2, out=r2)
-            np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
-            if w is not None:
-                r2 *= w[..., i]
-            qi = dtype.type(field.q[i])
-            ci = dtype.type(field.k_t * field.circulation[i])
-            # source: q d / |d|^2; vortex: k_t c perp(d) / |d|^2, perp(d) = (-dy, dx)
-            np.multiply(dx, qi, out=tmp)
-            if ci:
-                tmp -= ci * dy
-            tmp *= r2
-            vx += tmp
-            np.multiply(dy, qi, out=tmp)
-            if ci:
-                tmp += ci * dx
-            tmp *= r2
-            vy += tmp
+        if x.size * field.n_obstacles <= _BROADCAST_MAX:
+            _add_obstacles_broadcast(field, x, y, w, vx, vy)
+        else:
+            _add_obstacles_inplace(field, x, y, w, vx, vy)
     if field.goal is not None:
         ex = x - dtype.type(field.goal[0])
         ey = y - dtype.type(field.goal[1])
@@ -194,6 +171,64 @@ def velocity(
         vx -= h * ex
         vy -= h * ey
     return np.stack((vx, vy), axis=-1).reshape(*shape, 2)
+
+
+_BROADCAST_MAX = 1 << 14
+"""Points x obstacles below which one broadcast (P, N) pass beats N in-place passes (a few
+robots among many obstacles); above it the per-obstacle loop keeps memory at O(P)."""
+
+
+def _add_obstacles_broadcast(
+    field: CompiledField, x: NDArray[np.floating], y: NDArray[np.floating],
+    w: NDArray[np.floating] | None, vx: NDArray[np.floating], vy: NDArray[np.floating],
+) -> None:
+    """Add the source and vortex terms (eq. 2) of all obstacles at once, over (P, N)."""
+    dtype = x.dtype
+    dx = x[:, None] - field.centres[:, 0].astype(dtype)
+    dy = y[:, None] - field.centres[:, 1].astype(dtype)
+    inv = 1.0 / np.maximum(dx * dx + dy * dy, dtype.type(field.core_radius**2))
+    if w is not None:
+        inv *= w
+    q = field.q.astype(dtype)
+    c = (field.k_t * field.circulation).astype(dtype)
+    vx += ((q * dx - c * dy) * inv).sum(-1)
+    vy += ((q * dy + c * dx) * inv).sum(-1)
+
+
+def _add_obstacles_inplace(
+    field: CompiledField, x: NDArray[np.floating], y: NDArray[np.floating],
+    w: NDArray[np.floating] | None, vx: NDArray[np.floating], vy: NDArray[np.floating],
+) -> None:
+    """Add the source and vortex terms (eq. 2) one obstacle at a time, in place, O(P) memory."""
+    dtype = x.dtype
+    dx = np.empty_like(x)
+    dy = np.empty_like(x)
+    r2 = np.empty_like(x)
+    tmp = np.empty_like(x)
+    core2 = field.core_radius**2
+    for i in range(field.n_obstacles):
+        np.subtract(x, dtype.type(field.centres[i, 0]), out=dx)
+        np.subtract(y, dtype.type(field.centres[i, 1]), out=dy)
+        np.multiply(dx, dx, out=r2)
+        np.multiply(dy, dy, out=tmp)
+        r2 += tmp
+        np.maximum(r2, core2, out=r2)
+        np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
+        if w is not None:
+            r2 *= w[:, i]
+        qi = dtype.type(field.q[i])
+        ci = dtype.type(field.k_t * field.circulation[i])
+        # source: q d / |d|^2; vortex: k_t c perp(d) / |d|^2, perp(d) = (-dy, dx)
+        np.multiply(dx, qi, out=tmp)
+        if ci:
+            tmp -= ci * dy
+        tmp *= r2
+        vx += tmp
+        np.multiply(dy, qi, out=tmp)
+        if ci:
+            tmp += ci * dx
+        tmp *= r2
+        vy += tmp
 
 
 def speed(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:

@@ -286,18 +286,6 @@ def _clearance(world: World, pose: FloatArray,
     return d.min(axis=(1, 2)) - radius
 
 
-def _obstacle_velocity(f: CompiledField, pts: FloatArray, weight: FloatArray) -> FloatArray:
-    """Sum over obstacles of ``w_i (q_i d + k_t c_i perp(d)) / |d|^2``, d = p - o_i (eq. 2):
-    the obstacle part of :func:`qhcore.field.velocity`, broadcast over (..., N) at once
-    (fast for few points and many obstacles, where field.velocity loops over obstacles)."""
-    d = pts[..., None, :] - f.centres  # (..., N, 2)
-    dx, dy = d[..., 0], d[..., 1]
-    inv = weight / np.maximum(dx * dx + dy * dy, f.core_radius**2)
-    c = f.k_t * f.circulation
-    return np.stack((((f.q * dx - c * dy) * inv).sum(-1), ((f.q * dy + c * dx) * inv).sum(-1)),
-                    axis=-1)
-
-
 def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
     """The obstacle + goal command (..., 2) the robot sees at points p (..., 2): each
     obstacle's terms weighted by the sensor weight of its surface distance (no human, no
@@ -305,12 +293,12 @@ def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
     ``field.velocity(world.field, p, obstacle_weight=w)``."""
     pts = np.asarray(p, dtype=np.float64)
     f = world.field
-    base = velocity(world.goal_field, pts).astype(np.float64, copy=False)  # goal + uniform
     if f.n_obstacles == 0:
-        return base
+        return velocity(f, pts).astype(np.float64, copy=False)
     d = rb.surface_distance(f.centres, f.radii, f.square, pts)
-    w = rb.sensor_weight(d, world.sensor_range, world.sensor_fade)
-    return _obstacle_velocity(f, pts, w) + base
+    return velocity(f, pts, obstacle_weight=rb.sensor_weight(d, world.sensor_range,
+                                                             world.sensor_fade)
+                    ).astype(np.float64, copy=False)
 
 
 def _human_terms(world: World, state: SimState) -> tuple[FloatArray, NDArray[np.bool_]]:

@@ -222,3 +222,21 @@ def test_finite_everywhere_including_singular_points(obs: list[dict[str, Any]], 
         assert np.isfinite(potential(f, q)).all()
         assert np.isfinite(speed(f, q)).all()
     assert np.isfinite(jacobian(f, p)).all()
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_broadcast_and_inplace_obstacle_passes_agree(dtype: type[np.floating]) -> None:
+    # A few points take the one-shot (P, N) broadcast; a large batch the in-place loop.
+    f = make(OBSTACLES, goal=QUASI, k_t=0.8, u=0.3, angle=20.0)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-2, 2, size=(20000, 2)).astype(dtype)
+    weight = rng.uniform(0, 1, size=(20000, len(OBSTACLES))).astype(dtype)
+    big = velocity(f, pts, obstacle_weight=weight)
+    small = np.concatenate([velocity(f, pts[i:i + 50], obstacle_weight=weight[i:i + 50])
+                            for i in range(0, 20000, 50)])
+    rtol = 1e-12 if dtype == np.float64 else 2e-5
+    np.testing.assert_allclose(small, big, rtol=rtol, atol=rtol * np.abs(big).max())
+    # The weight really scales obstacle i's terms: zero weight leaves goal + uniform flow.
+    bare = make([], goal=QUASI, u=0.3, angle=20.0)
+    np.testing.assert_allclose(velocity(f, pts[:40], obstacle_weight=0.0),
+                               velocity(bare, pts[:40]), rtol=1e-5, atol=1e-6)
