@@ -53,7 +53,7 @@ def n_seeds(bounds: Bounds, per_side: int) -> int:
 
 def streamline_segments(
     field: CompiledField, bounds: Bounds, per_side: int, sample: GridSample | None = None,
-    goal_radius: float = 0.0, max_steps: int = 160,
+    goal_radius: float = 0.0, max_steps: int = 100,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Segment endpoints (M, 2, 2) in the plane and speeds (M, 2) at both ends, units."""
     seeds = qstream.even_seeds(bounds, n_seeds(bounds, per_side), field=field)

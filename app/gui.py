@@ -140,7 +140,7 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
             height_scale = gui.add_slider("Height scale", 0.0, 4.0, 0.05, 1.0)
             legend = gui.add_html("")
             show_streamlines = gui.add_checkbox("Streamlines", True)
-            density = gui.add_slider("Streamline density", 4, 30, 1, 10)
+            density = gui.add_slider("Streamline density", 4, 30, 1, 8)
             show_arrows = gui.add_checkbox("Command arrows", False)
             obstacle_style = gui.add_dropdown("Obstacles drawn as", ("paper", "cylinder"),
                                               initial_value="paper")

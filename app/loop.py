@@ -340,5 +340,5 @@ def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
     ext = scene.extent
     cam.up_direction = (0.0, 0.0, 1.0)
     # position first: setting it keeps the orientation and drags look_at along
-    cam.position = (cx, cy - 0.95 * ext, 0.85 * ext)
+    cam.position = (cx, cy - 0.8 * ext, 0.7 * ext)
     cam.look_at = (cx, cy, 0.05 * ext)

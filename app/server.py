@@ -73,8 +73,8 @@ class SandboxServer:
             raise UsageError(f"cannot listen on {host}:{port}: port is busy")
         self.host = host
         self.port = self.server.get_port()
-        self.server.gui.configure_theme(show_share_button=False, control_width="medium",
-                                        control_layout="fixed")
+        self.server.gui.configure_theme(show_share_button=False, control_width="medium")
+        self.server.gui.main_panel.dock_right()  # docked: the panel never covers the view
         self._lock = threading.Lock()
         self.sandboxes: dict[int, Sandbox] = {}
         """Per-tab sandboxes by client id (empty with --shared)."""
@@ -96,7 +96,7 @@ class SandboxServer:
         (x0, y0), (x1, y1) = self.scene.bounds
         cx, cy, ext = 0.5 * (x0 + x1), 0.5 * (y0 + y1), self.scene.extent
         self.server.initial_camera.look_at = (cx, cy, 0.05 * ext)
-        self.server.initial_camera.position = (cx, cy - 0.95 * ext, 0.85 * ext)
+        self.server.initial_camera.position = (cx, cy - 0.8 * ext, 0.7 * ext)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
 
     def _all_cameras(self) -> list[viser.CameraHandle]:
@@ -119,8 +119,8 @@ class SandboxServer:
             set_overview_camera(client.camera, self.shared_sandbox.state.scene
                                 if self.shared_sandbox else self.scene)
             return
-        client.gui.configure_theme(show_share_button=False, control_width="medium",
-                                  control_layout="fixed")
+        client.gui.configure_theme(show_share_button=False, control_width="medium")
+        client.gui.main_panel.dock_right()
         sb = self._make(client.scene, client.gui, client.atomic, lambda: [client.camera])
         with self._lock:
             self.sandboxes[client.client_id] = sb

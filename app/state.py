@@ -29,7 +29,7 @@ class ViewParams:
     surface: Literal["phi", "log_speed"] = "phi"
     height_scale: float = 1.0
     """Multiplies the surface's display height (1: a quarter of the bounds' extent)."""
-    streamline_density: int = 10
+    streamline_density: int = 8
     """Streamline seeds per side of the bounds."""
     show_streamlines: bool = True
     show_arrows: bool = False

@@ -1,0 +1,195 @@
+"""The sandbox in a real browser: pixels on the canvas and server state after real input.
+
+One server and one tab serve the single-tab tests in order (page loads are the slow part
+under software WebGL); the classroom tests open more tabs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+@pytest.fixture(scope="module")
+def tab(context: Any, make_server: Any, ui: Any) -> tuple[Any, Any, Any]:
+    """(server, page, sandbox) of the default scene, one sandbox per tab."""
+    srv = make_server()
+    page, sb = ui.open_sandbox(context, srv)
+    return srv, page, sb
+
+
+def slider_click(page: Any, handle: Any, fraction: float) -> None:
+    """Click a viser slider's track at ``fraction`` of its width (a real mouse click)."""
+    box = page.locator(f'[id="{handle._impl.uuid}"]').bounding_box()
+    page.mouse.click(box["x"] + fraction * box["width"], box["y"] + box["height"] / 2)
+
+
+def _signature(sb: Any) -> tuple[Any, ...]:
+    """What the field layers showed in the last update: critical points and line count."""
+    st = sb.loop.stats
+    return (tuple((c.kind, round(c.position[0], 6), round(c.position[1], 6))
+                  for c in st.critical), st.n_segments)
+
+
+def _wait_drawn(ui: Any, sb: Any, updates: int) -> None:
+    ui.wait_for(lambda: sb.loop.stats.updates > updates and not sb.state.has_dirty(),
+                what="the field update")
+
+
+def test_surface_drawn_on_canvas(tab: Any, ui: Any) -> None:
+    _, page, sb = tab
+    with_surface = ui.canvas_pixels(page)
+    DOCS.mkdir(exist_ok=True)
+    page.screenshot(path=str(DOCS / "screenshot.png"))
+    # hide the field layers server-side: what is left is the background and small objects
+    nodes = sb.loop.field_nodes
+    assert nodes.surface is not None
+    nodes.surface.visible = False
+    if nodes.streamlines is not None:
+        nodes.streamlines.visible = False
+    ui.settle(page, 1.0)
+    without = ui.canvas_pixels(page)
+    nodes.surface.visible = True
+    if nodes.streamlines is not None:
+        nodes.streamlines.visible = True
+    f_with, f_without = ui.coloured_fraction(with_surface), ui.coloured_fraction(without)
+    assert f_with > 0.15, f"surface covers only {f_with:.1%} of the canvas"
+    assert f_with > 3 * f_without, (f_with, f_without)
+
+
+def test_kt_slider_changes_field(tab: Any, ui: Any) -> None:
+    _, page, sb = tab
+    ui.settle(page, 0.5)
+    before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
+    k_t0 = sb.state.scene.field.k_t
+    updates = sb.loop.stats.updates
+    page.get_by_role("tab", name="Field").click()
+    slider_click(page, sb.gui.k_t, 0.1)  # near the left end: k_t about -4
+    ui.wait_for(lambda: sb.state.scene.field.k_t != k_t0, what="k_t to change")
+    _wait_drawn(ui, sb, updates)
+    ui.settle(page)
+    k_t1 = sb.state.scene.field.k_t
+    assert k_t1 < -2.0, k_t1
+    after_sig = _signature(sb)
+    assert after_sig[0] != before_sig[0], "critical points did not move"
+    assert after_sig[1] != before_sig[1], "streamlines did not change"
+    diff = np.abs(ui.canvas_pixels(page).astype(int) - before_px.astype(int)).sum(-1)
+    assert (diff > 60).mean() > 0.02, "the canvas did not change"
+    # the loop wrote the new value back: the page shows it
+    assert abs(float(sb.gui.k_t.value) - k_t1) < 1e-9
+
+
+def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
+    """A real mouse drag on obstacle 1's transform gizmo (its y arrow) in the page."""
+    srv, page, sb = tab
+    client = srv.server.get_clients()[min(srv.sandboxes)]
+    cam = client.camera
+    # a steep view of the obstacles; position first (it drags look_at along)
+    cam.position = (0.0, -1.2, 3.2)
+    cam.look_at = (0.0, -0.2, 0.0)
+    ui.wait_for(lambda: abs(cam.look_at[1] + 0.2) < 1e-6 and abs(cam.position[2] - 3.2) < 1e-6,
+                what="the camera")
+    ui.settle(page)
+    gizmo = sb.loop.gizmos.handles["obstacle:1"]
+    scale = 0.12 * sb.state.scene.extent
+    start = np.asarray(gizmo.position, dtype=float)
+    box = page.locator("canvas[data-engine]").bounding_box()
+    grab = ui.project(cam, tuple(start + [0.0, 0.6 * scale, 0.0]), box)
+    before_xy = sb.state.scene.obstacles[1].position
+    before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
+    updates = sb.loop.stats.updates
+    page.mouse.move(*grab)
+    page.mouse.down()
+    for k in range(1, 11):
+        page.mouse.move(grab[0], grab[1] - 6 * k)
+        page.wait_for_timeout(80)
+    # live: the field followed while the button was still down
+    ui.wait_for(lambda: sb.loop.stats.updates > updates, what="a live update during the drag")
+    page.mouse.up()
+    ui.wait_for(lambda: not sb.state.dragging, what="the drag to end")
+    _wait_drawn(ui, sb, updates)
+    ui.settle(page)
+    after_xy = sb.state.scene.obstacles[1].position
+    assert after_xy[1] > before_xy[1] + 0.1, (before_xy, after_xy)
+    assert abs(after_xy[0] - before_xy[0]) < 0.05, "the y arrow moves along y only"
+    assert _signature(sb)[0] != before_sig[0], "critical points did not follow"
+    diff = np.abs(ui.canvas_pixels(page).astype(int) - before_px.astype(int)).sum(-1)
+    assert (diff > 60).mean() > 0.02, "the canvas did not change"
+
+
+def test_bad_upload_shows_error_and_keeps_scene(tab: Any, ui: Any, tmp_path: Path) -> None:
+    _, page, sb = tab
+    page.get_by_role("tab", name="Scene").click()
+    scene_before = sb.state.scene
+    bad = tmp_path / "broken.toml"
+    bad.write_text('name = "x"\nbounds = [[0, 0], [1, 1]]\n[field]\nk_t = "fast"\n')
+    page.locator('input[type="file"]').first.set_input_files(str(bad))
+    shown = page.get_by_text("broken.toml: field.k_t")  # the message as the page shows it
+    shown.wait_for(timeout=60000)
+    assert "Upload rejected" in shown.locator("xpath=..").inner_text()
+    assert sb.state.scene is scene_before
+    # and an unparseable one
+    worse = tmp_path / "worse.json"
+    worse.write_text("{not json")
+    page.locator('input[type="file"]').first.set_input_files(str(worse))
+    page.get_by_text("invalid JSON").wait_for(timeout=60000)
+    assert sb.state.scene is scene_before
+
+
+def test_play_moves_robot(tab: Any, ui: Any) -> None:
+    _, page, sb = tab
+    page.get_by_role("tab", name="Robot").click()
+    page.get_by_role("button", name="Reset").click()
+    ui.wait_for(lambda: sb.loop.runner.time == 0.0, what="the reset")
+    x0, y0 = sb.loop.runner.pose.x, sb.loop.runner.pose.y
+    before_px = ui.canvas_pixels(page)
+    page.get_by_role("button", name="Play").click()
+    ui.wait_for(lambda: sb.loop.runner.time > 1.0, what="the simulation to run")
+    page.get_by_role("button", name="Pause").click()
+    ui.settle(page)
+    x1, y1 = sb.loop.runner.pose.x, sb.loop.runner.pose.y
+    assert np.hypot(x1 - x0, y1 - y0) > 0.05, ((x0, y0), (x1, y1))
+    diff = np.abs(ui.canvas_pixels(page).astype(int) - before_px.astype(int)).sum(-1)
+    assert (diff > 60).mean() > 0.001, "the robot did not move on the canvas"
+
+
+def test_tabs_are_independent_by_default(tab: Any, context: Any, ui: Any) -> None:
+    srv, page, sb = tab
+    page2, sb2 = ui.open_sandbox(context, srv)
+    assert sb2 is not sb
+    k_t_other = sb2.state.scene.field.k_t
+    page.get_by_role("tab", name="Field").click()
+    k_t0 = sb.state.scene.field.k_t
+    slider_click(page, sb.gui.k_t, 0.9)
+    ui.wait_for(lambda: sb.state.scene.field.k_t != k_t0, what="k_t to change in tab 1")
+    ui.settle(page2, 1.0)
+    assert sb2.state.scene.field.k_t == k_t_other
+    assert float(sb2.gui.k_t.value) == k_t_other
+    page2.close()
+    ui.wait_for(lambda: sb2.state.closed, what="tab 2's sandbox to be torn down")
+
+
+def test_shared_mode_is_one_scene(context: Any, make_server: Any, ui: Any) -> None:
+    srv = make_server(shared=True)
+    page1, sb1 = ui.open_sandbox(context, srv)
+    page2, sb2 = ui.open_sandbox(context, srv)
+    assert sb1 is sb2
+    k_t0 = sb1.state.scene.field.k_t
+    page1.get_by_role("tab", name="Field").click()
+    slider_click(page1, sb1.gui.k_t, 0.9)
+    ui.wait_for(lambda: sb1.state.scene.field.k_t != k_t0, what="k_t to change")
+    k_t1 = sb1.state.scene.field.k_t
+    # tab 2 shows the new value in its own page
+    page2.get_by_role("tab", name="Field").click()
+    thumb = page2.locator(f'[id="{sb1.gui.k_t._impl.uuid}"] [role="slider"]')
+    ui.wait_for(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - k_t1) < 1e-6,
+                what="tab 2's slider to follow")
+    page1.close()
+    page2.close()
