@@ -40,6 +40,7 @@ from qhcore.scene import Scene
 __all__ = [
     "CompiledField",
     "GridSample",
+    "clearance",
     "compile_field",
     "ein",
     "grid_points",
@@ -49,6 +50,7 @@ __all__ = [
     "sample_grid",
     "singular_points",
     "speed",
+    "surface_distance",
     "velocity",
 ]
 
@@ -447,22 +449,35 @@ def inside_obstacles(field: CompiledField, p: ArrayLike, margin: float = 0.0) ->
     return inside.reshape(shape)
 
 
+def surface_distance(
+    centres: NDArray[np.float64], radii: NDArray[np.float64], square: NDArray[np.bool_],
+    p: ArrayLike,
+) -> NDArray[np.float64]:
+    """Distance ``(..., N)`` from points ``p (..., 2)`` to each obstacle's surface, units.
+
+    Circles have radius ``radii``; squares are axis-aligned with half side ``radii``.
+    Negative inside a body. Broadcasts over the points; no Python loop.
+    """
+    pts = np.asarray(p, dtype=np.float64)
+    dx = np.abs(pts[..., 0, None] - centres[:, 0])  # (..., N)
+    dy = np.abs(pts[..., 1, None] - centres[:, 1])
+    if not square.any():
+        return np.sqrt(dx * dx + dy * dy) - radii
+    ox = np.maximum(dx - radii, 0.0)
+    oy = np.maximum(dy - radii, 0.0)
+    sq = np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(dx, dy) - radii, 0.0)
+    if square.all():
+        return sq
+    return np.where(square, sq, np.sqrt(dx * dx + dy * dy) - radii)
+
+
 def clearance(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
     """Distance (...) from p to the nearest obstacle surface, units (negative inside; +inf
-    with no obstacle). Squares are axis-aligned with half side ``radius``."""
+    with no obstacle)."""
     pts = _as_points(p).astype(np.float64, copy=False)
-    best = np.full(pts.shape[:-1], np.inf)
-    for i in range(field.n_obstacles):
-        d = np.abs(pts - field.centres[i])
-        r = field.radii[i]
-        if field.square[i]:
-            outside = np.maximum(d - r, 0.0)
-            dist = np.hypot(outside[..., 0], outside[..., 1]) + np.minimum(
-                np.maximum(d[..., 0] - r, d[..., 1] - r), 0.0)
-        else:
-            dist = np.hypot(d[..., 0], d[..., 1]) - r
-        np.minimum(best, dist, out=best)
-    return best
+    if field.n_obstacles == 0:
+        return np.full(pts.shape[:-1], np.inf)
+    return surface_distance(field.centres, field.radii, field.square, pts).min(axis=-1)
 
 
 def grid_points(

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qhcore.field import surface_distance
 from qhcore.scene import Robot
 
 __all__ = [
@@ -67,27 +68,6 @@ FloatArray = NDArray[np.float64]
 def wrap_angle(a: ArrayLike) -> FloatArray:
     """Angles wrapped to [-pi, pi), radians."""
     return np.mod(np.asarray(a, dtype=np.float64) + np.pi, 2 * np.pi) - np.pi
-
-
-def surface_distance(
-    centres: FloatArray, radii: FloatArray, square: NDArray[np.bool_], p: ArrayLike
-) -> FloatArray:
-    """Distance ``(..., N)`` from points ``p (..., 2)`` to each obstacle's surface, units.
-
-    Circles have radius ``radii``; squares are axis-aligned with half side ``radii``.
-    Negative inside a body. Broadcasts over the points; no Python loop.
-    """
-    pts = np.asarray(p, dtype=np.float64)
-    dx = np.abs(pts[..., 0, None] - centres[:, 0])  # (..., N)
-    dy = np.abs(pts[..., 1, None] - centres[:, 1])
-    if not square.any():
-        return np.sqrt(dx * dx + dy * dy) - radii
-    ox = np.maximum(dx - radii, 0.0)
-    oy = np.maximum(dy - radii, 0.0)
-    sq = np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(dx, dy) - radii, 0.0)
-    if square.all():
-        return sq
-    return np.where(square, sq, np.sqrt(dx * dx + dy * dy) - radii)
 
 
 def sensor_weight(distance: ArrayLike, sensor_range: float, fade: float) -> FloatArray:

@@ -44,13 +44,23 @@ def test_sensor_weight_fade_is_c1_and_hard_cutoff_is_a_step() -> None:
 @given(st.lists(st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(0.01, 0.5),
                           st.booleans()), min_size=1, max_size=4),
        st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=20))
-def test_surface_distance_agrees_with_field_clearance(obs: list, pts: list) -> None:
+def test_surface_distance_matches_sampled_boundaries(obs: list, pts: list) -> None:
     f = CompiledField(centres=np.array([o[:2] for o in obs]), q=np.ones(len(obs)),
                       circulation=np.ones(len(obs)), radii=np.array([o[2] for o in obs]),
                       square=np.array([o[3] for o in obs]))
     p = np.array(pts)
     d = rb.surface_distance(f.centres, f.radii, f.square, p)
     assert d.shape == (len(pts), len(obs))
+    # Reference: the distance to 4000 points sampled on each body's boundary (outside only).
+    t = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    for i, (cx, cy, r, is_square) in enumerate(obs):
+        ring = np.stack((np.cos(t), np.sin(t)), -1)
+        if is_square:
+            ring = ring / np.abs(ring).max(-1, keepdims=True)  # the unit square's boundary
+        boundary = np.array([cx, cy]) + r * ring
+        ref = np.hypot(*(p[:, None, :] - boundary).transpose(2, 0, 1)).min(-1)
+        outside = d[:, i] > 0
+        np.testing.assert_allclose(d[outside, i], ref[outside], atol=2e-3 * r + 1e-12)
     np.testing.assert_allclose(d.min(-1), clearance(f, p), atol=1e-12)
     assert np.array_equal(d.min(-1) < 0, inside_obstacles(f, p))
 
