@@ -11,8 +11,8 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -66,6 +66,18 @@ def make_server() -> Iterator[Callable[..., Any]]:
 def context(browser: Any) -> Iterator[Any]:
     ctx = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
     ctx.set_default_timeout(60000)  # a busy 2-core machine renders WebGL slowly
+    try:
+        yield ctx
+    finally:
+        ctx.close()
+
+
+@pytest.fixture(scope="module")
+def small_context(browser: Any) -> Iterator[Any]:
+    """For the extra tabs of the classroom tests: every open tab renders continuously in
+    software, so they get a tiny viewport to leave the CPU to the tab under test."""
+    ctx = browser.new_context(viewport={"width": 420, "height": 300}, device_scale_factor=1)
+    ctx.set_default_timeout(60000)
     try:
         yield ctx
     finally:

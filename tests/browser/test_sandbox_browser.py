@@ -101,7 +101,7 @@ def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
     scale = 0.12 * sb.state.scene.extent
     start = np.asarray(gizmo.position, dtype=float)
     box = page.locator("canvas[data-engine]").bounding_box()
-    grab = ui.project(cam, tuple(start + [0.0, 0.6 * scale, 0.0]), box)
+    grab = ui.project(cam, tuple(start + np.array([0.0, 0.6 * scale, 0.0])), box)
     before_xy = sb.state.scene.obstacles[1].position
     before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
     updates = sb.loop.stats.updates
@@ -160,9 +160,9 @@ def test_play_moves_robot(tab: Any, ui: Any) -> None:
     assert (diff > 60).mean() > 0.001, "the robot did not move on the canvas"
 
 
-def test_tabs_are_independent_by_default(tab: Any, context: Any, ui: Any) -> None:
+def test_tabs_are_independent_by_default(tab: Any, small_context: Any, ui: Any) -> None:
     srv, page, sb = tab
-    page2, sb2 = ui.open_sandbox(context, srv)
+    page2, sb2 = ui.open_sandbox(small_context, srv)
     assert sb2 is not sb
     k_t_other = sb2.state.scene.field.k_t
     page.get_by_role("tab", name="Field").click()
@@ -174,12 +174,14 @@ def test_tabs_are_independent_by_default(tab: Any, context: Any, ui: Any) -> Non
     assert float(sb2.gui.k_t.value) == k_t_other
     page2.close()
     ui.wait_for(lambda: sb2.state.closed, what="tab 2's sandbox to be torn down")
+    page.close()  # the last single-tab test: free the CPU for the next server
+    ui.wait_for(lambda: sb.state.closed, what="tab 1's sandbox to be torn down")
 
 
-def test_shared_mode_is_one_scene(context: Any, make_server: Any, ui: Any) -> None:
+def test_shared_mode_is_one_scene(small_context: Any, make_server: Any, ui: Any) -> None:
     srv = make_server(shared=True)
-    page1, sb1 = ui.open_sandbox(context, srv)
-    page2, sb2 = ui.open_sandbox(context, srv)
+    page1, sb1 = ui.open_sandbox(small_context, srv)
+    page2, sb2 = ui.open_sandbox(small_context, srv)
     assert sb1 is sb2
     k_t0 = sb1.state.scene.field.k_t
     page1.get_by_role("tab", name="Field").click()

@@ -1,0 +1,94 @@
+"""Sandbox state and intents without a browser: coalescing, edits, drags, every scene."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from app.gui import _set_field, _set_section
+from app.interaction import move_target, target_position, targets
+from app.state import SandboxState
+from qhcore.scene import list_static_scenes, load_scene, resolve_scene
+
+
+def _state() -> SandboxState:
+    s = resolve_scene("fig4_holonomic_go_round")
+    return SandboxState(scene=s, initial_scene=s)
+
+
+def test_latest_wins() -> None:
+    st = _state()
+    st.take()
+    for x in (0.2, 0.3, 0.4, 0.5):
+        st.edit_scene(lambda s, x=x: move_target(s, "obstacle:1", (x, 0.0)))
+    snap = st.take()
+    assert "field" in snap.dirty
+    assert snap.scene.obstacles[1].position == (0.5, 0.0)
+    assert not st.take().dirty  # one snapshot for the whole burst
+
+
+def test_bad_edit_keeps_scene_and_says_why() -> None:
+    st = _state()
+    before = st.scene
+    # the goal inside an obstacle, a band the wrong way round, a non-number
+    assert not st.edit_scene(lambda s: move_target(s, "obstacle:0", s.goal.position))
+    assert st.scene is before and "goal.position" in st.message
+    assert not st.edit_scene(_set_section("human", "speed", 1.0))
+    assert "no human" in st.message
+    assert not st.edit_scene(_set_field("k_t", float("nan")))
+    assert st.scene is before
+    assert st.edit_scene(_set_field("k_t", 2.0))
+    assert st.scene.field.k_t == 2.0 and st.message == ""
+
+
+def test_targets_cover_every_draggable() -> None:
+    s = resolve_scene("fig6_car_follows_human")
+    names = targets(s)
+    assert "human" in names and "robot" in names
+    assert sum(n.startswith("obstacle:") for n in names) == len(s.obstacles)
+    moved = move_target(s, "human", (1.0, 2.0))
+    assert target_position(moved, "human") == (1.0, 2.0)
+
+
+def test_sim_controls() -> None:
+    st = _state()
+    st.take()
+    st.control_sim(playing=True, time_scale=3.0)
+    st.control_sim(step=True)
+    snap = st.take()
+    assert snap.sim.step_requests == 1 and not snap.sim.playing
+    assert snap.sim.time_scale == 3.0
+    assert st.take().sim.step_requests == 0
+
+
+@pytest.mark.parametrize("path", list_static_scenes(), ids=lambda p: p.stem)
+def test_every_static_scene_draws_and_runs(path) -> None:  # type: ignore[no-untyped-def]
+    """A shared sandbox (no browser) computes, draws and steps every shipped scene."""
+    from app.server import SandboxServer
+
+    srv = SandboxServer(load_scene(path), port=0, shared=True)
+    try:
+        sb = srv.shared_sandbox
+        assert sb is not None
+        t0 = time.monotonic()
+        while sb.loop.stats.updates == 0 and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        assert sb.loop.stats.updates > 0
+        if sb.state.scene.robot is not None:
+            for _ in range(3):
+                sb.state.control_sim(step=True)
+            t0 = time.monotonic()
+            while sb.loop.runner.time == 0.0 and time.monotonic() - t0 < 30:
+                time.sleep(0.05)
+            assert sb.loop.runner.time > 0.0
+        sb.state.set_view(surface="log_speed", show_arrows=True)
+        sb.state.inspect(0 if sb.loop.stats.critical else None)
+        n = sb.loop.stats.updates
+        t0 = time.monotonic()
+        while (sb.loop.stats.updates == n or sb.state.has_dirty()) and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        time.sleep(0.2)
+        assert sb.state.message == ""  # the loop reports its own errors here
+    finally:
+        srv.stop()
