@@ -111,22 +111,44 @@ def draw_arrows(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField, hm
                                   head_length=0.012 * scene.extent)
 
 
-def draw_critical(api: viser.SceneApi, points: list[CriticalPoint], field: CompiledField,
-                  hm: HeightMap, extent: float) -> None:
-    """A marker and a label (kind and coordinates) per critical point."""
-    api.add_frame("/critical", show_axes=False)
-    if not points:
+@dataclass
+class CriticalNodes:
+    """Marker and label handles, reused while the list of kinds is unchanged (a drag)."""
+
+    frame: viser.FrameHandle | None = None
+    key: tuple[object, ...] | None = None
+    markers: list[viser.IcosphereHandle] = field(default_factory=list)
+    labels: list[viser.LabelHandle] = field(default_factory=list)
+
+
+def _critical_text(i: int, c: CriticalPoint) -> str:
+    where = " (inside a body)" if c.inside_obstacle else ""
+    return f"{i}: {c.kind}{where} ({c.position[0]:.5f}, {c.position[1]:.5f})"
+
+
+def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[CriticalPoint],
+                  fld: CompiledField, hm: HeightMap, extent: float) -> None:
+    """A marker (coloured by kind, grey inside a body) and a label (kind and coordinates)
+    per critical point."""
+    xy = np.array([c.position for c in points], dtype=np.float64).reshape(-1, 2)
+    z = hm.z_at(fld, xy) + 0.01 * extent
+    key = (tuple((c.kind, c.inside_obstacle) for c in points), extent)
+    if nodes.frame is not None and key == nodes.key:
+        for i, (c, zi) in enumerate(zip(points, z, strict=True)):
+            nodes.markers[i].position = (c.position[0], c.position[1], float(zi))
+            nodes.labels[i].text = _critical_text(i, c)
         return
-    xy = np.array([c.position for c in points], dtype=np.float64)
-    z = hm.z_at(field, xy) + 0.01 * extent
+    nodes.key = key
+    nodes.frame = api.add_frame("/critical", show_axes=False)
+    nodes.markers, nodes.labels = [], []
     for i, (c, zi) in enumerate(zip(points, z, strict=True)):
-        pos = (c.position[0], c.position[1], float(zi))
-        api.add_icosphere(f"/critical/p{i}", radius=0.012 * extent,
-                          color=KIND_RGB.get(c.kind, (200, 200, 200)), position=pos,
-                          subdivisions=2)
-        api.add_label(f"/critical/p{i}/label", f"{i}: {c.kind} ({c.position[0]:.5f}, "
-                      f"{c.position[1]:.5f})", position=(0.0, 0.0, 0.03 * extent),
-                      font_screen_scale=0.7, anchor="bottom-center")
+        colour = (150, 150, 150) if c.inside_obstacle else KIND_RGB.get(c.kind, (200, 200, 200))
+        nodes.markers.append(api.add_icosphere(
+            f"/critical/p{i}", radius=0.012 * extent, color=colour,
+            position=(c.position[0], c.position[1], float(zi)), subdivisions=2))
+        nodes.labels.append(api.add_label(
+            f"/critical/p{i}/label", _critical_text(i, c), position=(0.0, 0.0, 0.03 * extent),
+            font_screen_scale=0.7, anchor="bottom-center"))
 
 
 def critical_markdown(points: list[CriticalPoint]) -> str:
@@ -178,54 +200,97 @@ def _octahedron(r: float, h: float) -> tuple[NDArray[np.float32], NDArray[np.uin
     return v, f
 
 
-def draw_objects(api: viser.SceneApi, scene: Scene, field: CompiledField, hm: HeightMap,
-                 style: str, selected: int | None) -> None:
-    """Obstacles (black squares as in the paper, or cylinders), goal, human, robot start."""
+@dataclass
+class ObjectNodes:
+    """Scene-object handles; moved in place while their structure (count, sizes, style,
+    selection) is unchanged, since creating viser nodes costs about a millisecond each."""
+
+    key: tuple[object, ...] | None = None
+    handles: dict[str, viser.SceneNodeHandle] = field(default_factory=dict)
+
+
+def _object_positions(scene: Scene, fld: CompiledField, hm: HeightMap
+                      ) -> dict[str, tuple[float, float, float]]:
+    """Where each object node sits (x, y on the plane, z on the surface), units."""
     ext = scene.extent
-    api.add_frame("/objects", show_axes=False)
-    top = hm.z(np.array([hm.hi], dtype=np.float32))[0]
+    top = float(hm.z(np.array([hm.hi], dtype=np.float32))[0])
+    out: dict[str, tuple[float, float, float]] = {}
     for i, ob in enumerate(scene.obstacles):
+        out[f"/objects/obstacle_{i}"] = (ob.position[0], ob.position[1], top + 0.015 * ext)
+    named = [("goal", scene.goal), ("human", scene.human), ("robot_start", scene.robot)]
+    pts = [(n, o.position) for n, o in named if o is not None]
+    if pts:
+        z = hm.z_at(fld, np.array([p for _, p in pts], dtype=np.float64))
+        for (name, p), zi in zip(pts, z, strict=True):
+            out[f"/objects/{name}"] = (float(p[0]), float(p[1]), float(zi))
+    return out
+
+
+def _objects_key(scene: Scene, style: str, selected: int | None) -> tuple[object, ...]:
+    return (style, selected, tuple((o.shape, o.radius) for o in scene.obstacles),
+            None if scene.goal is None else scene.goal.radius,
+            None if scene.human is None else (scene.human.follow_distance,
+                                              scene.human.safety_distance,
+                                              scene.human.position, scene.human.waypoints),
+            scene.robot is None, scene.extent)
+
+
+def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: CompiledField,
+                 hm: HeightMap, style: str, selected: int | None) -> None:
+    """Obstacles (black squares as in the paper, or cylinders), goal with its arrival
+    circle, human with its path and follow/safety circles, robot start."""
+    ext = scene.extent
+    pos = _object_positions(scene, fld, hm)
+    key = _objects_key(scene, style, selected)
+    if key == nodes.key and all(name in nodes.handles for name in pos):
+        for name, p in pos.items():  # only positions changed: move the nodes
+            nodes.handles[name].position = p
+        return
+    nodes.key = key
+    api.add_frame("/objects", show_axes=False)
+    h: dict[str, viser.SceneNodeHandle] = {}
+    for i, ob in enumerate(scene.obstacles):
+        name = f"/objects/obstacle_{i}"
         r = max(ob.radius, 0.005 * ext)
-        h = 0.03 * ext
         colour = (200, 120, 0) if i == selected else (15, 15, 15)
-        pos = (ob.position[0], ob.position[1], float(top) + h / 2)
         if style == "cylinder" or ob.shape == "circle":
-            api.add_cylinder(f"/objects/obstacle_{i}", radius=r, height=h, color=colour,
-                             position=pos)
+            h[name] = api.add_cylinder(name, radius=r, height=0.03 * ext, color=colour,
+                                       position=pos[name])
         else:
-            api.add_box(f"/objects/obstacle_{i}", color=colour, dimensions=(2 * r, 2 * r, h),
-                        position=pos)
+            h[name] = api.add_box(name, color=colour, dimensions=(2 * r, 2 * r, 0.03 * ext),
+                                  position=pos[name])
     if scene.goal is not None:
-        gx, gy = scene.goal.position
-        gz = float(hm.z_at(field, np.array([[gx, gy]], dtype=np.float64))[0])
         v, f = _octahedron(0.025 * ext, 0.035 * ext)
-        api.add_mesh_simple("/objects/goal", v, f, color=(255, 215, 0), flat_shading=True,
-                            position=(gx, gy, gz + 0.035 * ext))
-        api.add_line_segments("/objects/goal_circle",
-                              _circle(gx, gy, scene.goal.radius, gz + 0.005 * ext),
+        h["/objects/goal"] = api.add_frame("/objects/goal", show_axes=False,
+                                           position=pos["/objects/goal"])
+        api.add_mesh_simple("/objects/goal/diamond", v, f, color=(255, 215, 0),
+                            flat_shading=True, position=(0.0, 0.0, 0.035 * ext))
+        api.add_line_segments("/objects/goal/circle",
+                              _circle(0.0, 0.0, scene.goal.radius, 0.005 * ext),
                               (255, 215, 0), thickness=2.0, thickness_units="screen")
     if scene.human is not None:
-        hx, hy = scene.human.position
-        hz = float(hm.z_at(field, np.array([[hx, hy]], dtype=np.float64))[0])
-        api.add_cylinder("/objects/human", radius=0.015 * ext, height=0.05 * ext,
-                         color=(30, 200, 80), position=(hx, hy, hz + 0.025 * ext))
-        way = np.array([scene.human.position, *scene.human.waypoints], dtype=np.float64)
+        hum = scene.human
+        h["/objects/human"] = api.add_frame("/objects/human", show_axes=False,
+                                            position=pos["/objects/human"])
+        api.add_cylinder("/objects/human/body", radius=0.015 * ext, height=0.05 * ext,
+                         color=(30, 200, 80), position=(0.0, 0.0, 0.025 * ext))
+        api.add_line_segments("/objects/human/follow", _circle(
+            0.0, 0.0, hum.follow_distance, 0.004 * ext), (30, 200, 80),
+            thickness=1.0, thickness_units="screen")
+        api.add_line_segments("/objects/human/safety", _circle(
+            0.0, 0.0, hum.safety_distance, 0.004 * ext), (230, 60, 60),
+            thickness=1.0, thickness_units="screen")
+        way = np.array([hum.position, *hum.waypoints], dtype=np.float64)
         if len(way) > 1:
-            wz = hm.z_at(field, way) + 0.006 * ext
+            wz = hm.z_at(fld, way) + 0.006 * ext
             p = np.c_[way, wz].astype(np.float32)
             api.add_line_segments("/objects/human_path", np.stack([p[:-1], p[1:]], 1),
                                   (30, 200, 80), thickness=2.0, thickness_units="screen")
-        api.add_line_segments("/objects/human_follow", _circle(
-            hx, hy, scene.human.follow_distance, hz + 0.004 * ext), (30, 200, 80),
-            thickness=1.0, thickness_units="screen")
-        api.add_line_segments("/objects/human_safety", _circle(
-            hx, hy, scene.human.safety_distance, hz + 0.004 * ext), (230, 60, 60),
-            thickness=1.0, thickness_units="screen")
     if scene.robot is not None:
-        rx, ry = scene.robot.position
-        rz = float(hm.z_at(field, np.array([[rx, ry]], dtype=np.float64))[0])
-        api.add_icosphere("/objects/robot_start", radius=0.01 * ext, color=(120, 120, 255),
-                          position=(rx, ry, rz + 0.005 * ext), opacity=0.6)
+        h["/objects/robot_start"] = api.add_icosphere(
+            "/objects/robot_start", radius=0.01 * ext, color=(120, 120, 255),
+            position=pos["/objects/robot_start"], opacity=0.6)
+    nodes.handles = h
 
 
 @dataclass
@@ -278,7 +343,8 @@ def build_robot(api: viser.SceneApi, nodes: RobotNodes, robot: Robot | None,
 
 def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
                robot: Robot | None, trail: NDArray[np.float64], trail_z: NDArray[np.float32],
-               human: tuple[float, float] | None, human_z: float, extent: float) -> None:
+               human: tuple[float, float] | None, human_z: float, extent: float,
+               human_node: viser.SceneNodeHandle | None = None) -> None:
     """Move the robot, turn its front wheels by phi, redraw trail and sensor circle."""
     if robot is None or nodes.frame is None:
         return
@@ -300,7 +366,5 @@ def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
             np.full(12, c[2])]], 1).astype(np.float32)
         api.add_line_segments("/robot_sensor", np.concatenate([circ, rad]), (120, 140, 255),
                               thickness=1.0, thickness_units="screen")
-    if human is not None:
-        api.add_cylinder("/objects/human", radius=0.015 * extent, height=0.05 * extent,
-                         color=(30, 200, 80),
-                         position=(human[0], human[1], human_z + 0.025 * extent))
+    if human is not None and human_node is not None:
+        human_node.position = (human[0], human[1], human_z)

@@ -49,6 +49,8 @@ class DrawTarget:
     gui: viser.GuiApi
     atomic: Callable[[], AbstractContextManager[None]]
     cameras: Callable[[], Sequence[viser.CameraHandle]]
+    flush: Callable[[], None] = lambda: None
+    """Send buffered messages now instead of at the end of viser's send window."""
 
 
 @dataclass
@@ -109,6 +111,8 @@ class SandboxLoop(threading.Thread):
         self.stats = LoopStats()
         self.field_nodes = draw.FieldNodes()
         self.robot_nodes = draw.RobotNodes()
+        self.object_nodes = draw.ObjectNodes()
+        self.critical_nodes = draw.CriticalNodes()
         self.gizmos = Gizmos()
         self.runner = SimRunner(state.scene)
         self.result: FieldResult | None = None
@@ -156,13 +160,18 @@ class SandboxLoop(threading.Thread):
             elif not snap.dragging and "objects" in snap.dirty:
                 place_gizmos(self.gizmos, snap.scene, self._height_fn(hm))
             if "objects" in snap.dirty or "field" in snap.dirty:
-                draw.draw_objects(self.target.scene, snap.scene, self.result.field, hm,
-                                  snap.view.obstacle_style, snap.selected)
+                draw.draw_objects(self.target.scene, self.object_nodes, snap.scene,
+                                  self.result.field, hm, snap.view.obstacle_style,
+                                  snap.selected)
             if "inspect" in snap.dirty or ("field" in snap.dirty and
                                            snap.inspect_index is not None):
                 self._draw_inspect(snap)
-            if sim_changed or "robot" in snap.dirty or "field" in snap.dirty:
+            # while dragging (and not playing) the robot stands still: skip its layer, it is
+            # redrawn on the surface when the drag ends
+            idle_drag = snap.dragging and not snap.sim.playing and "robot" not in snap.dirty
+            if not idle_drag and (sim_changed or "robot" in snap.dirty or "field" in snap.dirty):
                 self._draw_robot(snap)
+        self.target.flush()
         if "field" in snap.dirty:
             self.updated.set()
 
@@ -184,9 +193,12 @@ class SandboxLoop(threading.Thread):
                                         snap.scene.extent)
         draw.draw_arrows(api, self.field_nodes, res.field, res.mesh.height, snap.scene,
                          v.show_arrows and not inspecting)
-        draw.draw_critical(api, res.critical, res.field, res.mesh.height, snap.scene.extent)
-        self.gui.legend.content = legend_html(v.surface, res.mesh.height.quantiles)
-        self.gui.critical_list.content = draw.critical_markdown(res.critical)
+        draw.draw_critical(api, self.critical_nodes, res.critical, res.field, res.mesh.height,
+                           snap.scene.extent)
+        if self.critical_nodes.frame is not None and inspecting:
+            self.critical_nodes.frame.visible = False
+        _set_content(self.gui.legend, legend_html(v.surface, res.mesh.height.quantiles))
+        _set_content(self.gui.critical_list, draw.critical_markdown(res.critical))
         opts = tuple(f"{i}: {c.kind}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
             self.gui.critical_select.options = opts
@@ -231,7 +243,8 @@ class SandboxLoop(threading.Thread):
                                                     and snap.view.show_streamlines)
         if self.field_nodes.arrows is not None:
             self.field_nodes.arrows.visible = not inspecting and snap.view.show_arrows
-        api.add_frame("/critical", show_axes=False, visible=not inspecting)
+        if self.critical_nodes.frame is not None:
+            self.critical_nodes.frame.visible = not inspecting
         if point is None:
             draw.draw_inspect(api, None, None, 0.0, 0.0)
             if "camera" in snap.dirty:
@@ -306,7 +319,7 @@ class SandboxLoop(threading.Thread):
         hz = 0.0 if r.human is None else float(hm.z_at(f, np.array([r.human]))[0])
         draw.draw_robot(api, self.robot_nodes, r.pose, z, scene.robot, trail,
                         trail_z.astype(np.float32), r.human if r.time > 0 else None, hz,
-                        scene.extent)
+                        scene.extent, self.object_nodes.handles.get("/objects/human"))
         self.stats.robot_xy = (r.pose.x, r.pose.y)
         self.stats.sim_time = r.time
         self.stats.outcome = r.outcome
@@ -326,6 +339,12 @@ class SandboxLoop(threading.Thread):
             g.plots.speed.data = (t, sp)
             g.plots.steer.data = (t, steer)
             g.plots.distance.data = (t, dist)
+
+
+def _set_content(handle: viser.GuiMarkdownHandle | viser.GuiHtmlHandle, text: str) -> None:
+    """Only send changed text (every GUI write is a message)."""
+    if handle.content != text:
+        handle.content = text
 
 
 def _n_targets(scene: Scene) -> int:

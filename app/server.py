@@ -82,7 +82,8 @@ class SandboxServer:
         self._init_camera()
         if shared:
             self.shared_sandbox = self._make(self.server.scene, self.server.gui,
-                                             self.server.atomic, self._all_cameras)
+                                             self.server.atomic, self._all_cameras,
+                                             self.server.flush)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
@@ -103,13 +104,13 @@ class SandboxServer:
         return [c.camera for c in self.server.get_clients().values()]
 
     def _make(self, scene_api: viser.SceneApi, gui_api: viser.GuiApi, atomic: object,
-              cameras: object) -> Sandbox:
+              cameras: object, flush: object) -> Sandbox:
         state = SandboxState(scene=self.scene, initial_scene=self.scene,
                              selected=0 if self.scene.obstacles else None)
         handles = build_gui(gui_api, self.scene, self.scene_key)
         connect(handles, state)
         target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
-                            cameras=cameras)  # type: ignore[arg-type]
+                            cameras=cameras, flush=flush)  # type: ignore[arg-type]
         loop = SandboxLoop(state, target, handles, self.scene_key)
         loop.start()
         return Sandbox(state, handles, loop)
@@ -121,7 +122,8 @@ class SandboxServer:
             return
         client.gui.configure_theme(show_share_button=False, control_width="medium")
         client.gui.main_panel.dock_right()
-        sb = self._make(client.scene, client.gui, client.atomic, lambda: [client.camera])
+        sb = self._make(client.scene, client.gui, client.atomic, lambda: [client.camera],
+                        client.flush)
         with self._lock:
             self.sandboxes[client.client_id] = sb
         set_overview_camera(client.camera, self.scene)
