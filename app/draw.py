@@ -272,8 +272,9 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: Com
         hum = scene.human
         h["/objects/human"] = api.add_frame("/objects/human", show_axes=False,
                                             position=pos["/objects/human"])
-        api.add_cylinder("/objects/human/body", radius=0.015 * ext, height=0.05 * ext,
-                         color=(30, 200, 80), position=(0.0, 0.0, 0.025 * ext))
+        body_r = max(getattr(hum, "radius", 0.0) or 0.0, 0.006 * ext)
+        api.add_cylinder("/objects/human/body", radius=body_r, height=0.025 * ext,
+                         color=(30, 200, 80), position=(0.0, 0.0, 0.0125 * ext))
         api.add_line_segments("/objects/human/follow", _circle(
             0.0, 0.0, hum.follow_distance, 0.004 * ext), (30, 200, 80),
             thickness=1.0, thickness_units="screen")
