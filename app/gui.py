@@ -323,7 +323,8 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         scene = state.scene
         text = json.dumps(scene_to_dict(scene), indent=2) + "\n"
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scene.name)[:60]
-        client.send_file_download(f"{safe or 'scene'}.json", text.encode("utf-8"))
+        client.send_file_download(f"{safe or 'scene'}.json", text.encode("utf-8"),
+                                  save_immediately=True)
 
     h.critical_select.on_update(user(lambda v: None))
 

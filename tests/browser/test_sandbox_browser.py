@@ -143,6 +143,27 @@ def test_bad_upload_shows_error_and_keeps_scene(tab: Any, ui: Any, tmp_path: Pat
     assert sb.state.scene is scene_before
 
 
+def test_obstacle_editor_and_download(tab: Any, ui: Any) -> None:
+    _, page, sb = tab
+    page.get_by_role("tab", name="Scene").click()
+    n = len(sb.state.scene.obstacles)
+    page.get_by_role("button", name="Add obstacle").click()
+    ui.wait_for(lambda: len(sb.state.scene.obstacles) == n + 1, what="the new obstacle")
+    ui.wait_for(lambda: f"obstacle:{n}" in sb.loop.gizmos.handles, what="its gizmo")
+    page.get_by_role("button", name="Remove selected").click()
+    ui.wait_for(lambda: len(sb.state.scene.obstacles) == n, what="the removal")
+    with page.expect_download(timeout=60000) as info:
+        page.get_by_role("button", name="Download scene (.json)").click()
+    download = info.value
+    assert download.suggested_filename.endswith(".json")
+    import json
+
+    from qhcore.scene import parse_scene
+
+    saved = parse_scene(json.loads(Path(download.path()).read_text()))
+    assert saved == sb.state.scene
+
+
 def test_play_moves_robot(tab: Any, ui: Any) -> None:
     _, page, sb = tab
     page.get_by_role("tab", name="Robot").click()
