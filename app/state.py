@@ -183,11 +183,12 @@ class SandboxState:
 
     # -- the loop side -------------------------------------------------------------------
 
-    def wait(self, timeout: float) -> None:
-        """Sleep until something is dirty, the sim should advance, or ``timeout`` s."""
+    def wait(self, frame_s: float, idle_s: float = 1.0) -> None:
+        """Sleep until something is dirty or closed; at most ``frame_s`` s while the
+        simulation plays (its frame clock), else ``idle_s`` s."""
         with self._wake:
-            if not self._dirty and not self.closed and not self.sim.playing:
-                self._wake.wait(timeout)
+            if not self._dirty and not self.closed:
+                self._wake.wait(frame_s if self.sim.playing else idle_s)
 
     def take(self) -> Snapshot:
         """A snapshot and the dirty layers, clearing them and the one-shot sim requests."""

@@ -1,7 +1,9 @@
 """The sandbox in a real browser: pixels on the canvas and server state after real input.
 
 One server and one tab serve the single-tab tests in order (page loads are the slow part
-under software WebGL); the classroom tests open more tabs.
+under software WebGL); the classroom tests open more tabs. Clicks use ``force=True``: still
+real mouse clicks at the element, but without Playwright's wait for two identical
+animation frames, which takes seconds while software WebGL renders other tabs.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def test_kt_slider_changes_field(tab: Any, ui: Any) -> None:
     before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
     k_t0 = sb.state.scene.field.k_t
     updates = sb.loop.stats.updates
-    page.get_by_role("tab", name="Field").click()
+    page.get_by_role("tab", name="Field").click(force=True)
     slider_click(page, sb.gui.k_t, 0.1)  # near the left end: k_t about -4
     ui.wait_for(lambda: sb.state.scene.field.k_t != k_t0, what="k_t to change")
     _wait_drawn(ui, sb, updates)
@@ -126,7 +128,7 @@ def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
 
 def test_bad_upload_shows_error_and_keeps_scene(tab: Any, ui: Any, tmp_path: Path) -> None:
     _, page, sb = tab
-    page.get_by_role("tab", name="Scene").click()
+    page.get_by_role("tab", name="Scene").click(force=True)
     scene_before = sb.state.scene
     bad = tmp_path / "broken.toml"
     bad.write_text('name = "x"\nbounds = [[0, 0], [1, 1]]\n[field]\nk_t = "fast"\n')
@@ -145,15 +147,15 @@ def test_bad_upload_shows_error_and_keeps_scene(tab: Any, ui: Any, tmp_path: Pat
 
 def test_obstacle_editor_and_download(tab: Any, ui: Any) -> None:
     _, page, sb = tab
-    page.get_by_role("tab", name="Scene").click()
+    page.get_by_role("tab", name="Scene").click(force=True)
     n = len(sb.state.scene.obstacles)
-    page.get_by_role("button", name="Add obstacle").click()
+    page.get_by_role("button", name="Add obstacle").click(force=True)
     ui.wait_for(lambda: len(sb.state.scene.obstacles) == n + 1, what="the new obstacle")
     ui.wait_for(lambda: f"obstacle:{n}" in sb.loop.gizmos.handles, what="its gizmo")
-    page.get_by_role("button", name="Remove selected").click()
+    page.get_by_role("button", name="Remove selected").click(force=True)
     ui.wait_for(lambda: len(sb.state.scene.obstacles) == n, what="the removal")
     with page.expect_download(timeout=60000) as info:
-        page.get_by_role("button", name="Download scene (.json)").click()
+        page.get_by_role("button", name="Download scene (.json)").click(force=True)
     download = info.value
     assert download.suggested_filename.endswith(".json")
     import json
@@ -166,14 +168,14 @@ def test_obstacle_editor_and_download(tab: Any, ui: Any) -> None:
 
 def test_play_moves_robot(tab: Any, ui: Any) -> None:
     _, page, sb = tab
-    page.get_by_role("tab", name="Robot").click()
-    page.get_by_role("button", name="Reset").click()
+    page.get_by_role("tab", name="Robot").click(force=True)
+    page.get_by_role("button", name="Reset").click(force=True)
     ui.wait_for(lambda: sb.loop.runner.time == 0.0, what="the reset")
     x0, y0 = sb.loop.runner.pose.x, sb.loop.runner.pose.y
     before_px = ui.canvas_pixels(page)
-    page.get_by_role("button", name="Play").click()
-    ui.wait_for(lambda: sb.loop.runner.time > 1.0, what="the simulation to run")
-    page.get_by_role("button", name="Pause").click()
+    page.get_by_role("button", name="Play").click(force=True)
+    ui.wait_for(lambda: sb.loop.runner.time > 0.4, what="the simulation to run")
+    page.get_by_role("button", name="Pause").click(force=True)
     ui.settle(page)
     x1, y1 = sb.loop.runner.pose.x, sb.loop.runner.pose.y
     assert np.hypot(x1 - x0, y1 - y0) > 0.05, ((x0, y0), (x1, y1))
@@ -186,7 +188,7 @@ def test_tabs_are_independent_by_default(tab: Any, small_context: Any, ui: Any) 
     page2, sb2 = ui.open_sandbox(small_context, srv)
     assert sb2 is not sb
     k_t_other = sb2.state.scene.field.k_t
-    page.get_by_role("tab", name="Field").click()
+    page.get_by_role("tab", name="Field").click(force=True)
     k_t0 = sb.state.scene.field.k_t
     slider_click(page, sb.gui.k_t, 0.9)
     ui.wait_for(lambda: sb.state.scene.field.k_t != k_t0, what="k_t to change in tab 1")
@@ -205,12 +207,12 @@ def test_shared_mode_is_one_scene(small_context: Any, make_server: Any, ui: Any)
     page2, sb2 = ui.open_sandbox(small_context, srv)
     assert sb1 is sb2
     k_t0 = sb1.state.scene.field.k_t
-    page1.get_by_role("tab", name="Field").click()
+    page1.get_by_role("tab", name="Field").click(force=True)
     slider_click(page1, sb1.gui.k_t, 0.9)
     ui.wait_for(lambda: sb1.state.scene.field.k_t != k_t0, what="k_t to change")
     k_t1 = sb1.state.scene.field.k_t
     # tab 2 shows the new value in its own page
-    page2.get_by_role("tab", name="Field").click()
+    page2.get_by_role("tab", name="Field").click(force=True)
     thumb = page2.locator(f'[id="{sb1.gui.k_t._impl.uuid}"] [role="slider"]')
     ui.wait_for(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - k_t1) < 1e-6,
                 what="tab 2's slider to follow")
