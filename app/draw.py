@@ -175,7 +175,7 @@ def draw_inspect(api: viser.SceneApi, local: SurfaceMesh | None, point: Critical
                       color=KIND_RGB.get(point.kind, (200, 200, 200)),
                       position=(point.position[0], point.position[1], zmin))
     api.add_label("/inspect/label", f"{point.kind} at ({point.position[0]:.6f}, "
-                  f"{point.position[1]:.6f})",
+                  f"{point.position[1]:.6f}); close-up of log10 |v|, +-{half_width:.3g}",
                   position=(point.position[0], point.position[1], top + 0.1 * half_width),
                   anchor="bottom-center")
     # the symmetry axis x = 0 (the paper's Fig. 3 saddle sits 0.0025 off it)

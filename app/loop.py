@@ -245,6 +245,8 @@ class SandboxLoop(threading.Thread):
             self.field_nodes.arrows.visible = not inspecting and snap.view.show_arrows
         if self.critical_nodes.frame is not None:
             self.critical_nodes.frame.visible = not inspecting
+        for gizmo in self.gizmos.handles.values():  # they would dwarf the close-up
+            gizmo.visible = not inspecting
         if point is None:
             draw.draw_inspect(api, None, None, 0.0, 0.0)
             if "camera" in snap.dirty:
