@@ -50,7 +50,7 @@ def _send(ws: Any, msg_type: str, **fields: Any) -> None:
     ws.send(msgspec.msgpack.encode({"type": msg_type, **fields}))
 
 
-def run(updates: int, interval: float) -> dict[str, Any]:
+def run(updates: int, interval: float, drag_start: bool = True) -> dict[str, Any]:
     srv = SandboxServer(port=0)
     try:
         ws = connect(f"ws://127.0.0.1:{srv.port}", subprotocols=[f"viser-v{viser.__version__}"],
@@ -80,7 +80,8 @@ def run(updates: int, interval: float) -> dict[str, Any]:
                 ws.recv(timeout=0.3)
             except TimeoutError:
                 break
-        _send(ws, "TransformControlsDragStartMessage", name=OBSTACLE, owner=owner)
+        if drag_start:  # the sandbox lowers the surface resolution while a drag lasts
+            _send(ws, "TransformControlsDragStartMessage", name=OBSTACLE, owner=owner)
         latencies, sizes, compute, draw = [], [], [], []
         base = scene.obstacles[1].position
         for i in range(updates):
@@ -114,6 +115,8 @@ def run(updates: int, interval: float) -> dict[str, Any]:
     p95 = lat[min(len(lat) - 1, round(0.95 * (len(lat) - 1)))]
     return {
         "updates": updates,
+        "surface_vertices": sb.loop.result.mesh.nx * sb.loop.result.mesh.ny
+        if sb.loop.result is not None else 0,
         "latency_median_ms": round(statistics.median(lat), 2),
         "latency_p95_ms": round(p95, 2),
         "compute_median_ms": round(statistics.median(compute), 2),
@@ -126,10 +129,12 @@ def run(updates: int, interval: float) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=60)
+    ap.add_argument("--full-resolution", action="store_true",
+                    help="no drag-start message: updates at the idle (full) surface resolution")
     ap.add_argument("--interval", type=float, default=0.05,
                     help="s between drag messages after an update (the client sends <= 20/s)")
     args = ap.parse_args()
-    res = run(args.updates, args.interval)
+    res = run(args.updates, args.interval, drag_start=not args.full_resolution)
     print(f"{'drag updates':28s} {res['updates']}")
     print(f"{'latency median / p95, ms':28s} {res['latency_median_ms']} / {res['latency_p95_ms']}"
           "   (target: median < 33)")
