@@ -129,7 +129,7 @@ def _critical_text(i: int, c: CriticalPoint) -> str:
 def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[CriticalPoint],
                   fld: CompiledField, hm: HeightMap, extent: float) -> None:
     """A marker (coloured by kind, grey inside a body) and a label (kind and coordinates)
-    per critical point."""
+    per critical point outside the bodies."""
     xy = np.array([c.position for c in points], dtype=np.float64).reshape(-1, 2)
     z = hm.z_at(fld, xy) + 0.01 * extent
     key = (tuple((c.kind, c.inside_obstacle) for c in points), extent)
@@ -148,14 +148,18 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
             position=(c.position[0], c.position[1], float(zi)), subdivisions=2))
         nodes.labels.append(api.add_label(
             f"/critical/p{i}/label", _critical_text(i, c), position=(0.0, 0.0, 0.03 * extent),
-            font_screen_scale=0.7, anchor="bottom-center"))
+            font_screen_scale=0.7, anchor="bottom-center",
+            # Stagnation points inside a body are listed in the panel but not labelled:
+            # the robot never gets there, and in block scenes their labels bury the rest.
+            visible=not c.inside_obstacle))
 
 
 def critical_markdown(points: list[CriticalPoint]) -> str:
     if not points:
         return "_No critical point inside the bounds._"
     rows = ["| # | kind | x | y |", "|---|---|---|---|"]
-    rows += [f"| {i} | {c.kind} | {c.position[0]:.6f} | {c.position[1]:.6f} |"
+    rows += [f"| {i} | {c.kind}{' (inside a body)' if c.inside_obstacle else ''} "
+             f"| {c.position[0]:.6f} | {c.position[1]:.6f} |"
              for i, c in enumerate(points)]
     return "\n".join(rows)
 

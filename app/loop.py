@@ -354,12 +354,22 @@ def _n_targets(scene: Scene) -> int:
         getattr(scene, t) is not None for t in ("goal", "human", "robot"))
 
 
-def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
-    """Look at the bounds' centre from the -y side, tilted, so the surface fills the view."""
+def overview_pose(
+    scene: Scene,
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``(position, look_at)`` of the overview camera, world units: from the -y side at
+    about 57 degrees elevation, so the layout reads like the paper's plan view and the
+    surface's relief still shows."""
     (x0, y0), (x1, y1) = scene.bounds
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     ext = scene.extent
+    return (cx, cy - 0.55 * ext, 0.85 * ext), (cx, cy, 0.05 * ext)
+
+
+def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
+    """Fly a client's camera to :func:`overview_pose`."""
+    position, look_at = overview_pose(scene)
     cam.up_direction = (0.0, 0.0, 1.0)
     # position first: setting it keeps the orientation and drags look_at along
-    cam.position = (cx, cy - 0.8 * ext, 0.7 * ext)
-    cam.look_at = (cx, cy, 0.05 * ext)
+    cam.position = position
+    cam.look_at = look_at

@@ -16,7 +16,7 @@ from pathlib import Path
 import viser
 
 from app.gui import GuiHandles, build_gui, connect
-from app.loop import DrawTarget, SandboxLoop, set_overview_camera
+from app.loop import DrawTarget, SandboxLoop, overview_pose, set_overview_camera
 from app.main import UsageError
 from app.state import SandboxState
 from qhcore.scene import Scene, SceneError, resolve_scene
@@ -94,10 +94,9 @@ class SandboxServer:
         return f"http://{host}:{self.port}"
 
     def _init_camera(self) -> None:
-        (x0, y0), (x1, y1) = self.scene.bounds
-        cx, cy, ext = 0.5 * (x0 + x1), 0.5 * (y0 + y1), self.scene.extent
-        self.server.initial_camera.look_at = (cx, cy, 0.05 * ext)
-        self.server.initial_camera.position = (cx, cy - 0.8 * ext, 0.7 * ext)
+        position, look_at = overview_pose(self.scene)
+        self.server.initial_camera.look_at = look_at
+        self.server.initial_camera.position = position
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
 
     def _all_cameras(self) -> list[viser.CameraHandle]:
