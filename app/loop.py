@@ -358,12 +358,12 @@ def overview_pose(
     scene: Scene,
 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """``(position, look_at)`` of the overview camera, world units: from the -y side at
-    about 57 degrees elevation, so the layout reads like the paper's plan view and the
+    about 68 degrees elevation, so the layout reads like the paper's plan view and the
     surface's relief still shows."""
     (x0, y0), (x1, y1) = scene.bounds
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     ext = scene.extent
-    return (cx, cy - 0.55 * ext, 0.85 * ext), (cx, cy, 0.05 * ext)
+    return (cx, cy - 0.55 * ext, 1.35 * ext), (cx, cy, 0.05 * ext)
 
 
 def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
