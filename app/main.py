@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from qhcore.scene import Scene, SceneError, resolve_scene
+from qhcore.scene import MAX_MAGNITUDE, Scene, SceneError, resolve_scene
 
 DEFAULT_SCENE = "fig4_holonomic_go_round"
 EXIT_USAGE = 2
@@ -33,6 +33,8 @@ def _finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if value != value or value in (float("inf"), float("-inf")):
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"out of range (|value| <= {MAX_MAGNITUDE:g}): {text!r}")
     return value
 
 
@@ -45,6 +47,16 @@ def positive_float(text: str) -> float:
 
 def finite_float(text: str) -> float:
     return _finite_float(text)
+
+
+def port_number(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be between 1 and 65535: {text!r}")
+    return value
 
 
 def load_cli_scene(name_or_path: str) -> Scene:
@@ -93,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", default=DEFAULT_SCENE, help="static scene name or path")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=port_number, default=8080)
     p.add_argument("--shared", action="store_true",
                    help="one scene for every browser tab (default: one sandbox per tab)")
 

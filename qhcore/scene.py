@@ -38,6 +38,7 @@ from pydantic import (
 )
 
 __all__ = [
+    "MAX_MAGNITUDE",
     "STATIC_SCENES_DIR",
     "FieldParams",
     "Goal",
@@ -65,9 +66,16 @@ class SceneError(ValueError):
     """A scene that cannot be used; ``str(err)`` is one line naming the source and the key."""
 
 
+MAX_MAGNITUDE = 1e9
+"""Largest |value| a scene number may have: beyond it products in the field (q / r^2 near
+a centre, the Jacobian's squares) could overflow, so such input is refused up front."""
+
+
 def _finite(x: float) -> float:
     if not math.isfinite(x):
         raise ValueError("must be a finite number")
+    if abs(x) > MAX_MAGNITUDE:
+        raise ValueError(f"{x:g} is out of range (|value| <= {MAX_MAGNITUDE:g})")
     return x
 
 
@@ -401,8 +409,8 @@ def list_static_scenes(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
 def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Scene:
     """Load a scene by file path, or by a static scene's file stem (``fig1_two_obstacles``)."""
     path = Path(name_or_path)
-    if path.suffix in (".toml", ".json") and path.exists():
-        return load_scene(path)
+    if path.is_file():
+        return load_scene(path)  # names the file, and refuses other suffixes
     for candidate in list_static_scenes(directory):
         if candidate.stem == name_or_path or candidate.name == name_or_path:
             return load_scene(candidate)

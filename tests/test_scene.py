@@ -117,6 +117,9 @@ def test_scene_is_frozen() -> None:
         (scene(obstacles=[{"position": [0, float("nan")]}]),
          "f.toml: obstacles[0].position[1]: Input should be a finite number"),
         (scene(field={"k_t": float("inf")}), "f.toml: field.k_t: Input should be a finite"),
+        (scene(field={"k_t": 1e300}), "f.toml: field.k_t: 1e+300 is out of range"),
+        (scene(obstacles=[{"position": [0, 0], "q": -2e9}]),
+         "f.toml: obstacles[0].q: -2e+09 is out of range"),
         (scene(goal={"position": [0, 0], "k": -1}), "f.toml: goal.k: Input should be greater"),
         (scene(goal={"position": [0, 0], "model": "magic"}), "f.toml: goal.model: Input should"),
         (scene(robot={"model": "car", "position": [0, 0]}),
@@ -173,6 +176,10 @@ def test_load_scene_errors_name_the_path(tmp_path: Path) -> None:
         load_scene(tmp_path / "scene.yaml")
     with pytest.raises(SceneError, match="no such scene file or static scene"):
         resolve_scene("no_such_scene")
+    other = tmp_path / "notes.txt"
+    other.write_text("name = 'x'")
+    with pytest.raises(SceneError, match=r"notes\.txt: <file>: expected a \.toml or \.json"):
+        resolve_scene(str(other))
 
 
 def test_static_scenes_all_load_and_describe_themselves() -> None:
