@@ -218,19 +218,27 @@ def _add_obstacles_inplace(
         np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
         if w is not None:
             r2 *= w[:, i]
-        qi = dtype.type(field.q[i])
-        ci = dtype.type(field.k_t * field.circulation[i])
-        # source: q d / |d|^2; vortex: k_t c perp(d) / |d|^2, perp(d) = (-dy, dx)
-        np.multiply(dx, qi, out=tmp)
-        if ci:
-            tmp -= ci * dy
-        tmp *= r2
-        vx += tmp
-        np.multiply(dy, qi, out=tmp)
-        if ci:
-            tmp += ci * dx
-        tmp *= r2
-        vy += tmp
+        _add_source_vortex(dx, dy, r2, dtype.type(field.q[i]),
+                           dtype.type(field.k_t * field.circulation[i]), tmp, vx, vy)
+
+
+def _add_source_vortex(
+    dx: NDArray[np.floating], dy: NDArray[np.floating], inv_r2: NDArray[np.floating],
+    q: np.floating, c: np.floating, tmp: NDArray[np.floating],
+    vx: NDArray[np.floating], vy: NDArray[np.floating],
+) -> None:
+    """vx, vy += q d / |d|^2 + c perp(d) / |d|^2 (eq. 2), perp(d) = (-dy, dx), in place;
+    ``inv_r2`` holds 1 / |d|^2 (times any sensor weight), ``tmp`` is scratch."""
+    np.multiply(dx, q, out=tmp)
+    if c:
+        tmp -= c * dy
+    tmp *= inv_r2
+    vx += tmp
+    np.multiply(dy, q, out=tmp)
+    if c:
+        tmp += c * dx
+    tmp *= inv_r2
+    vy += tmp
 
 
 def speed(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
@@ -555,18 +563,8 @@ def sample_grid(
         tmp *= f(0.5 * field.q[i])
         phi -= tmp
         np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
-        qi = f(field.q[i])
-        ci = f(field.k_t * field.circulation[i])
-        np.multiply(dx, qi, out=tmp)
-        if ci:
-            tmp -= ci * dy
-        tmp *= r2
-        vx += tmp
-        np.multiply(dy, qi, out=tmp)
-        if ci:
-            tmp += ci * dx
-        tmp *= r2
-        vy += tmp
+        _add_source_vortex(dx, dy, r2, f(field.q[i]), f(field.k_t * field.circulation[i]),
+                           tmp, vx, vy)
     if field.goal is not None:
         np.subtract(x, f(field.goal[0]), out=dx)
         np.subtract(y, f(field.goal[1]), out=dy)
