@@ -16,7 +16,7 @@ import numpy as np
 import viser
 import viser.uplot
 
-from app.state import SandboxState
+from app.state import SandboxState, ViewParams
 from qhcore.scene import (
     Scene,
     SceneError,
@@ -210,14 +210,47 @@ def _clamp(value: float, lo: float, hi: float, name: str) -> float:
     return min(max(value, lo), hi)
 
 
+def in_range(value: object, lo: float, hi: float, name: str) -> float:
+    """A control's value clamped to its own [lo, hi]: viser does not enforce a slider's or
+    number box's range, so a typed 112 on a 4..30 slider arrives as 112 (and a million
+    streamlines would freeze the page). Non-numbers raise :class:`SceneError`.
+
+    >>> in_range(112, 4, 30, "density"), in_range(-5, 4, 30, "density")
+    (30.0, 4.0)
+    """
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SceneError(f"<edit>: {name}: not a number: {value!r}") from None
+    return float(_clamp(v, lo, hi, name))
+
+
 def connect(h: GuiHandles, state: SandboxState) -> None:
-    """Attach callbacks: each records an intent in the state and returns at once."""
+    """Attach callbacks: each records an intent in the state and returns at once.
+
+    Slider and number values are clamped to the control's range first (see
+    :func:`in_range`); the loop writes the value that was applied back into the panel.
+    """
 
     def user(fn: Callable[[Any], object]) -> Callable[[viser.GuiEvent[Any]], None]:
         def cb(event: viser.GuiEvent[Any]) -> None:
             if event.client is None:  # a value written back by the loop
                 return
-            fn(event.target.value)
+            target = event.target
+            value = target.value
+            if isinstance(target, (viser.GuiSliderHandle, viser.GuiNumberHandle)):
+                label = str(target.label)
+                try:
+                    lo = -math.inf if target.min is None else float(target.min)
+                    hi = math.inf if target.max is None else float(target.max)
+                    value = in_range(value, lo, hi, label)
+                except SceneError as err:
+                    state.set_message(str(err).removeprefix("<edit>: "))
+                    state.mark("gui")  # show the applied value again
+                    return
+                if value != target.value:
+                    state.mark("gui")  # the panel shows the clamped value
+            fn(value)
         return cb
 
     def section_edit(section: str, key: str) -> Callable[[Any], object]:
@@ -386,6 +419,13 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
             handle.max = max(ext, 2 * value)
             handle.step = round(ext / 1000.0, 4) or 0.001
             _put(handle, value)
+
+
+def sync_view(h: GuiHandles, view: ViewParams, time_scale: float) -> None:
+    """Write the display settings and the time scale back (after a clamped input)."""
+    _put(h.height_scale, view.height_scale)
+    _put(h.density, view.streamline_density)
+    _put(h.time_scale, time_scale)
 
 
 def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> None:

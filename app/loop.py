@@ -27,6 +27,7 @@ from app.gui import (
     legend_html,
     sync_gui,
     sync_obstacle_editor,
+    sync_view,
 )
 from app.interaction import Gizmos, build_gizmos, place_gizmos
 from app.simulation import OUTCOME_TEXT, SimRunner
@@ -225,6 +226,7 @@ class SandboxLoop(threading.Thread):
         g = self.gui
         sync_gui(g, snap.scene, None)
         sync_obstacle_editor(g, snap.scene, snap.selected)
+        sync_view(g, snap.view, snap.sim.time_scale)
         msg = self.state.message
         g.message.content = msg
         g.message.visible = bool(msg)

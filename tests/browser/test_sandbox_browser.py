@@ -88,6 +88,45 @@ def test_kt_slider_changes_field(tab: Any, ui: Any) -> None:
     assert abs(float(sb.gui.k_t.value) - k_t1) < 1e-9
 
 
+def number_box(page: Any, handle: Any) -> Any:
+    """The number box a viser slider or number input shows (where a user types)."""
+    el = page.locator(f'[id="{handle._impl.uuid}"]')
+    if el.evaluate("e => e.tagName") == "INPUT":
+        return el
+    return el.locator("xpath=..").locator("input.mantine-NumberInput-input")
+
+
+def type_number(page: Any, handle: Any, text: str) -> None:
+    box = number_box(page, handle)
+    box.click(force=True)
+    box.press("Control+a")
+    box.type(text)
+    box.press("Enter")
+    box.evaluate("e => e.blur()")
+
+
+def test_typed_values_are_clamped_to_the_control(tab: Any, ui: Any) -> None:
+    """viser does not enforce a slider's range: a typed 1e12 (the page keeps "112") on the
+    4..30 density slider once reached the server and a million streamlines froze the page."""
+    _, page, sb = tab
+    page.get_by_role("tab", name="Field").click(force=True)
+    type_number(page, sb.gui.density, "1e12")
+    ui.wait_for(lambda: sb.state.view.streamline_density == 30, what="density clamped to 30")
+    box = number_box(page, sb.gui.density)
+    ui.wait_for(lambda: box.input_value() == "30", what="the page to show 30")
+    type_number(page, sb.gui.density, "-5")
+    ui.wait_for(lambda: sb.state.view.streamline_density == 4, what="density clamped to 4")
+    type_number(page, sb.gui.density, "8")
+    ui.wait_for(lambda: sb.state.view.streamline_density == 8, what="density back to 8")
+    k_t0 = sb.state.scene.field.k_t
+    type_number(page, sb.gui.k_t, "1e12")
+    ui.wait_for(lambda: sb.state.scene.field.k_t == 5.0, what="k_t clamped to 5")
+    ui.wait_for(lambda: number_box(page, sb.gui.k_t).input_value() == "5", what="k_t shown")
+    type_number(page, sb.gui.k_t, str(k_t0))
+    ui.wait_for(lambda: sb.state.scene.field.k_t == k_t0, what="k_t restored")
+    assert sb.loop.is_alive()
+
+
 def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
     """A real mouse drag on obstacle 1's transform gizmo (its y arrow) in the page."""
     srv, page, sb = tab
