@@ -42,6 +42,13 @@ class FieldNodes:
     bytes_last: int = 0
 
 
+def _drop(handle: viser.SceneNodeHandle | None) -> None:
+    """Remove a node and its children. Re-adding a parent under the same name keeps the
+    old children in viser, so a layer rebuilt with fewer parts must remove the old tree."""
+    if handle is not None and not handle._impl.removed:
+        handle.remove()
+
+
 def _quat_z(angle: float) -> tuple[float, float, float, float]:
     """wxyz of a rotation by ``angle`` rad about +z."""
     return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
@@ -117,6 +124,8 @@ class CriticalNodes:
 
     frame: viser.FrameHandle | None = None
     key: tuple[object, ...] | None = None
+    inspect: viser.FrameHandle | None = None
+    """The close-up's frame (see :func:`draw_inspect`)."""
     markers: list[viser.IcosphereHandle] = field(default_factory=list)
     labels: list[viser.LabelHandle] = field(default_factory=list)
 
@@ -139,6 +148,7 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
             nodes.labels[i].text = _critical_text(i, c)
         return
     nodes.key = key
+    _drop(nodes.frame)  # else markers of a longer previous list stay on screen
     nodes.frame = api.add_frame("/critical", show_axes=False)
     nodes.markers, nodes.labels = [], []
     for i, (c, zi) in enumerate(zip(points, z, strict=True)):
@@ -164,13 +174,14 @@ def critical_markdown(points: list[CriticalPoint]) -> str:
     return "\n".join(rows)
 
 
-def draw_inspect(api: viser.SceneApi, local: SurfaceMesh | None, point: CriticalPoint | None,
-                 base_z: float, half_width: float) -> None:
+def draw_inspect(api: viser.SceneApi, nodes: CriticalNodes, local: SurfaceMesh | None,
+                 point: CriticalPoint | None, base_z: float, half_width: float) -> None:
     """The close-up: a fine log-speed surface around the point, or nothing."""
+    _drop(nodes.inspect)  # e.g. the axis line of a previous close-up
+    nodes.inspect = None
     if local is None or point is None:
-        api.add_frame("/inspect", show_axes=False, visible=False)
         return
-    api.add_frame("/inspect", show_axes=False, position=(0.0, 0.0, base_z))
+    nodes.inspect = api.add_frame("/inspect", show_axes=False, position=(0.0, 0.0, base_z))
     api.add_glb("/inspect/surface", surface_glb(local),
                 cast_shadow=False, receive_shadow=False)
     top = float(local.vertices[:, 2].max()) if len(local.vertices) else 0.0
@@ -182,12 +193,20 @@ def draw_inspect(api: viser.SceneApi, local: SurfaceMesh | None, point: Critical
                   f"{point.position[1]:.6f}); close-up of log10 |v|, +-{half_width:.3g}",
                   position=(point.position[0], point.position[1], top + 0.1 * half_width),
                   anchor="bottom-center")
-    # the symmetry axis x = 0 (the paper's Fig. 3 saddle sits 0.0025 off it)
-    y0, y1 = point.position[1] - half_width, point.position[1] + half_width
-    if abs(point.position[0]) < half_width:
-        api.add_line_segments("/inspect/axis", np.array([[[0, y0, zmin], [0, y1, zmin]]],
-                              dtype=np.float32), (255, 255, 255), thickness=1.5,
+    # a stick from the point up through the surface, and the symmetry axis x = 0 drawn
+    # across the top of the close-up (the paper's Fig. 3 saddle sits 0.0025 off it); under
+    # the surface, at its lowest height, the axis was hidden by the surface itself
+    px, py = point.position
+    api.add_line_segments("/inspect/stick", np.array([[[px, py, zmin], [px, py, top]]],
+                          dtype=np.float32), KIND_RGB.get(point.kind, (200, 200, 200)),
+                          thickness=3.0, thickness_units="screen")
+    y0, y1 = py - half_width, py + half_width
+    if abs(px) < half_width:
+        api.add_line_segments("/inspect/axis", np.array([[[0, y0, top], [0, y1, top]]],
+                              dtype=np.float32), (255, 255, 255), thickness=2.0,
                               thickness_units="screen")
+        api.add_label("/inspect/axis_label", "x = 0", position=(0.0, y1, top),
+                      anchor="bottom-center", font_screen_scale=0.7)
 
 
 def _circle(cx: float, cy: float, r: float, z: float, n: int = 64) -> NDArray[np.float32]:
@@ -211,6 +230,7 @@ class ObjectNodes:
 
     key: tuple[object, ...] | None = None
     handles: dict[str, viser.SceneNodeHandle] = field(default_factory=dict)
+    frame: viser.FrameHandle | None = None
 
 
 def _object_positions(scene: Scene, fld: CompiledField, hm: HeightMap
@@ -251,7 +271,8 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: Com
             nodes.handles[name].position = p
         return
     nodes.key = key
-    api.add_frame("/objects", show_axes=False)
+    _drop(nodes.frame)  # a removed obstacle, or the human of the previous scene
+    nodes.frame = api.add_frame("/objects", show_axes=False)
     h: dict[str, viser.SceneNodeHandle] = {}
     for i, ob in enumerate(scene.obstacles):
         name = f"/objects/obstacle_{i}"
@@ -305,14 +326,17 @@ class RobotNodes:
     front_right: viser.SceneNodeHandle | None = None
     model: str = ""
     extras: list[viser.SceneNodeHandle] = field(default_factory=list)
+    trail: viser.LineSegmentsHandle | None = None
+    sensor: viser.LineSegmentsHandle | None = None
 
 
 def build_robot(api: viser.SceneApi, nodes: RobotNodes, robot: Robot | None,
                 extent: float) -> None:
     """(Re)create the robot's body: a disc with an arrowhead, or a car with four wheels."""
+    for old in (nodes.frame, nodes.trail, nodes.sensor):  # the previous scene's robot
+        _drop(old)
+    nodes.frame = nodes.trail = nodes.sensor = None
     if robot is None:
-        api.add_frame("/robot", show_axes=False, visible=False)
-        nodes.frame = None
         return
     nodes.frame = api.add_frame("/robot", show_axes=False)
     nodes.model = robot.model
@@ -357,10 +381,14 @@ def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
     nodes.frame.wxyz = _quat_z(pose.theta)
     if nodes.front_left is not None and nodes.front_right is not None:
         nodes.front_left.wxyz = nodes.front_right.wxyz = _quat_z(pose.phi)
-    if len(trail) > 1:
+    if len(trail) < 2:  # just reset: no trail of the previous run
+        _drop(nodes.trail)
+        nodes.trail = None
+    else:
         p = np.c_[trail, trail_z].astype(np.float32)
-        api.add_line_segments("/robot_trail", np.stack([p[:-1], p[1:]], 1), (60, 90, 255),
-                              thickness=2.5, thickness_units="screen")
+        nodes.trail = api.add_line_segments(
+            "/robot_trail", np.stack([p[:-1], p[1:]], 1), (60, 90, 255),
+            thickness=2.5, thickness_units="screen")
     if robot.sensor_range is not None:
         rng = robot.sensor_range
         circ = _circle(pose.x, pose.y, rng, z + 0.003 * extent, 96)
@@ -369,7 +397,8 @@ def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
         rad = np.stack([np.broadcast_to(c, (12, 3)), np.c_[
             pose.x + rng * np.cos(a), pose.y + rng * np.sin(a),
             np.full(12, c[2])]], 1).astype(np.float32)
-        api.add_line_segments("/robot_sensor", np.concatenate([circ, rad]), (120, 140, 255),
-                              thickness=1.0, thickness_units="screen")
+        nodes.sensor = api.add_line_segments(
+            "/robot_sensor", np.concatenate([circ, rad]), (120, 140, 255),
+            thickness=1.0, thickness_units="screen")
     if human is not None and human_node is not None:
         human_node.position = (human[0], human[1], human_z)

@@ -250,7 +250,7 @@ class SandboxLoop(threading.Thread):
         for gizmo in self.gizmos.handles.values():  # they would dwarf the close-up
             gizmo.visible = not inspecting
         if point is None:
-            draw.draw_inspect(api, None, None, 0.0, 0.0)
+            draw.draw_inspect(api, self.critical_nodes, None, None, 0.0, 0.0)
             if "camera" in snap.dirty:
                 self._camera_overview(snap.scene)
             return
@@ -260,7 +260,7 @@ class SandboxLoop(threading.Thread):
         half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6)
         local = local_surface(res.field, point.position, half)
         base = float(self._height_fn(self._height())(point.position))
-        draw.draw_inspect(api, local, point, base, half)
+        draw.draw_inspect(api, self.critical_nodes, local, point, base, half)
         if "camera" in snap.dirty:
             zc = base + float(local.vertices[:, 2].mean())
             for cam in self.target.cameras():

@@ -127,6 +127,38 @@ def test_typed_values_are_clamped_to_the_control(tab: Any, ui: Any) -> None:
     assert sb.loop.is_alive()
 
 
+def _node_names(sb: Any) -> set[str]:
+    """Scene nodes the sandbox's client currently has (viser drops removed ones)."""
+    return set(sb.loop.target.scene._handle_from_node_name)
+
+
+def choose(page: Any, handle: Any, option: str) -> None:
+    """Pick an option of a viser dropdown with the mouse."""
+    page.locator(f'[id="{handle._impl.uuid}"]').click(force=True)
+    page.get_by_role("option", name=option, exact=True).click(force=True)
+
+
+def test_scene_dropdown_leaves_nothing_stale(tab: Any, ui: Any) -> None:
+    """From the default scene (3 critical points, a robot) to fig3 (2 points, no robot):
+    the third marker, the robot, its sensor circle and trail used to stay on screen."""
+    _, page, sb = tab
+    page.get_by_role("tab", name="Scene").click(force=True)
+    default = sb.state.scene.name
+    choose(page, sb.gui.scene_select, "fig3_two_obstacles_kt1")
+    page.get_by_text("0.0025", exact=False).first.wait_for(timeout=60000)  # its description
+    ui.wait_for(lambda: len(sb.loop.stats.critical) == 2 and not sb.state.has_dirty(),
+                what="fig3's field")
+    ui.settle(page, 1.0)
+    names = _node_names(sb)
+    stale = {n for n in names if n.startswith(("/critical/p2", "/robot", "/objects/robot",
+                                                "/objects/human"))}
+    assert not stale, stale
+    choose(page, sb.gui.scene_select, "fig4_holonomic_go_round")
+    ui.wait_for(lambda: sb.state.scene.name == default and not sb.state.has_dirty()
+                and "/robot" in _node_names(sb), what="the default scene again")
+    ui.settle(page, 1.0)
+
+
 def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
     """A real mouse drag on obstacle 1's transform gizmo (its y arrow) in the page."""
     srv, page, sb = tab
@@ -220,6 +252,11 @@ def test_play_moves_robot(tab: Any, ui: Any) -> None:
     assert np.hypot(x1 - x0, y1 - y0) > 0.05, ((x0, y0), (x1, y1))
     diff = np.abs(ui.canvas_pixels(page).astype(int) - before_px.astype(int)).sum(-1)
     assert (diff > 60).mean() > 0.001, "the robot did not move on the canvas"
+    assert "/robot_trail" in _node_names(sb)
+    page.get_by_role("button", name="Reset").click(force=True)
+    ui.wait_for(lambda: sb.loop.runner.time == 0.0 and not sb.state.has_dirty(),
+                what="the reset")
+    ui.wait_for(lambda: "/robot_trail" not in _node_names(sb), what="the old trail to go")
 
 
 def test_tabs_are_independent_by_default(tab: Any, small_context: Any, ui: Any) -> None:
