@@ -30,11 +30,11 @@ from app.gui import (
     sync_view,
 )
 from app.interaction import Gizmos, build_gizmos, place_gizmos
-from app.simulation import OUTCOME_TEXT, SimRunner
+from app.simulation import OUTCOME_TEXT, Pose, SimRunner
 from app.state import SandboxState, Snapshot
 from app.surface import HeightMap, SurfaceMesh, build_surface, grid_shape, local_surface
 from qhcore.field import CompiledField, compile_field, sample_grid, singular_points
-from qhcore.scene import Scene
+from qhcore.scene import Robot, Scene
 
 FRAME_S = 1.0 / 30.0
 """Loop period while the simulation plays, s."""
@@ -319,7 +319,9 @@ class SandboxLoop(threading.Thread):
         f = self.result.field
         trail = np.asarray(r.trail[-2000:], dtype=np.float64).reshape(-1, 2)
         trail_z = hm.z_at(f, trail) + 0.004 * scene.extent if len(trail) else np.zeros(0)
-        z = float(hm.z_at(f, np.array([[r.pose.x, r.pose.y]]))[0])
+        # the body is level: stand it on the highest surface point under its footprint,
+        # else on a slope the car's rear wheels and half its body sink into the surface
+        z = float(np.max(hm.z_at(f, _footprint(r.pose, scene.robot, scene.extent))))
         hz = 0.0 if r.human is None else float(hm.z_at(f, np.array([r.human]))[0])
         draw.draw_robot(api, self.robot_nodes, r.pose, z, scene.robot, trail,
                         trail_z.astype(np.float32), r.human if r.time > 0 else None, hz,
@@ -343,6 +345,28 @@ class SandboxLoop(threading.Thread):
             g.plots.speed.data = (t, sp)
             g.plots.steer.data = (t, steer)
             g.plots.distance.data = (t, dist)
+
+
+def _footprint(pose: Pose, robot: Robot | None, extent: float) -> np.ndarray:
+    """Ground points under the drawn robot (its reference point, wheels, disc rim), (N, 2).
+
+    >>> from app.simulation import Pose
+    >>> _footprint(Pose(0.0, 0.0, 0.0), None, 1.0).shape
+    (1, 2)
+    """
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    if robot is None:
+        local = np.zeros((1, 2))
+    elif robot.model == "car":
+        l, d = float(robot.wheelbase or 1.0), float(robot.track or 0.5)
+        local = np.array([[0, 0], [0, d / 2], [0, -d / 2], [-l, d / 2], [-l, -d / 2],
+                          [-1.15 * l, 0], [0.15 * l, 0]])
+    else:
+        r = max(robot.radius, 0.03 * extent)
+        a = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+        local = np.r_[[[0.0, 0.0]], np.c_[r * np.cos(a), r * np.sin(a)]]
+    rot = np.array([[c, -s], [s, c]])
+    return np.asarray(local, dtype=np.float64) @ rot.T + np.array([pose.x, pose.y])
 
 
 def _set_content(handle: viser.GuiMarkdownHandle | viser.GuiHtmlHandle, text: str) -> None:

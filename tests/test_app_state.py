@@ -92,3 +92,38 @@ def test_every_static_scene_draws_and_runs(path) -> None:  # type: ignore[no-unt
         assert sb.state.message == ""  # the loop reports its own errors here
     finally:
         srv.stop()
+
+
+def test_car_stands_on_the_surface_not_in_it() -> None:
+    """On a slope the level car body stood at the height of its reference point (the front
+    axle), so its rear wheels sank into the surface; it stands on its highest wheel now."""
+    import numpy as np
+
+    from app.server import SandboxServer
+
+    srv = SandboxServer(resolve_scene("fig6_car_follows_human"), port=0, shared=True)
+    try:
+        sb = srv.shared_sandbox
+        assert sb is not None
+        t0 = time.monotonic()
+        while (sb.loop.robot_nodes.frame is None or sb.state.has_dirty()) and \
+                time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        time.sleep(0.2)
+        loop = sb.loop
+        assert loop.robot_nodes.frame is not None
+        assert loop.robot_nodes.front_left is not None  # a car: four wheels, front ones steer
+        robot = sb.state.scene.robot
+        assert robot is not None and robot.wheelbase is not None and robot.track is not None
+        pose = loop.runner.pose
+        c, s = np.cos(pose.theta), np.sin(pose.theta)
+        wheels = np.array([[x * c - y * s + pose.x, x * s + y * c + pose.y]
+                           for x in (0.0, -robot.wheelbase)
+                           for y in (robot.track / 2, -robot.track / 2)])
+        assert loop.result is not None
+        ground = loop.result.mesh.height.z_at(loop.result.field, wheels)
+        assert np.ptp(ground) > 0.05, "the start is on a slope (else this tests nothing)"
+        z = float(loop.robot_nodes.frame.position[2])
+        assert z >= float(ground.max()) - 1e-3, (z, ground)
+    finally:
+        srv.stop()
