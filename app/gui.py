@@ -25,6 +25,8 @@ from qhcore.scene import (
     resolve_scene,
 )
 
+UPLOAD_PREFIX = "upload: "
+"""The scene dropdown's entry for an uploaded scene (choosing a static one again works)."""
 SurfaceLabel = {"Phi (potential)": "phi", "log10 speed |v|": "log_speed"}
 
 
@@ -318,13 +320,19 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
             n = len(state.scene.obstacles)
             state.select(min(i, n - 1) if n else None)
 
+    uploaded: dict[str, Scene] = {}
+    """This sandbox's last uploaded scene by dropdown key (choosing it again reloads it)."""
+
     def on_scene(v: str) -> None:
+        if v in uploaded:
+            state.load_scene(uploaded[v], v)
+            return
         try:
             scene = resolve_scene(v)
         except SceneError as err:
             state.set_message(str(err))
             return
-        state.load_scene(scene)
+        state.load_scene(scene, v)
     h.scene_select.on_update(user(lambda v: on_scene(v)))
 
     @h.upload.on_upload
@@ -341,7 +349,10 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         except SceneError as err:
             state.set_message(f"**Upload rejected:** {err}; the current scene is kept.")
             return
-        state.load_scene(scene)
+        key = f"{UPLOAD_PREFIX}{name}"
+        uploaded.clear()
+        uploaded[key] = scene
+        state.load_scene(scene, key)
         state.set_message(f"Loaded **{name}**.")
 
     @h.download.on_click
@@ -389,7 +400,11 @@ def _set_slider(handle: viser.GuiSliderHandle[float], value: float, hi: float) -
 
 def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
     """Write the scene's values into the panel (the loop calls this after a load)."""
-    if scene_key is not None and scene_key in h.scene_select.options:
+    if scene_key:
+        if scene_key not in h.scene_select.options:
+            # an uploaded scene: listed first, in place of an earlier upload
+            static = [o for o in h.scene_select.options if not o.startswith(UPLOAD_PREFIX)]
+            h.scene_select.options = (scene_key, *static)
         _put(h.scene_select, scene_key)
     h.description.content = f"### {scene.name}\n\n{scene.description.strip()}"
     ext = scene.extent

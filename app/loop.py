@@ -224,7 +224,7 @@ class SandboxLoop(threading.Thread):
 
     def _sync_gui(self, snap: Snapshot) -> None:
         g = self.gui
-        sync_gui(g, snap.scene, None)
+        sync_gui(g, snap.scene, snap.scene_key or None)
         sync_obstacle_editor(g, snap.scene, snap.selected)
         sync_view(g, snap.view, snap.sim.time_scale)
         msg = self.state.message

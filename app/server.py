@@ -104,7 +104,7 @@ class SandboxServer:
 
     def _make(self, scene_api: viser.SceneApi, gui_api: viser.GuiApi, atomic: object,
               cameras: object, flush: object) -> Sandbox:
-        state = SandboxState(scene=self.scene, initial_scene=self.scene,
+        state = SandboxState(scene=self.scene, initial_scene=self.scene, scene_key=self.scene_key,
                              selected=0 if self.scene.obstacles else None)
         handles = build_gui(gui_api, self.scene, self.scene_key)
         connect(handles, state)

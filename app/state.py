@@ -60,6 +60,7 @@ class Snapshot:
     dragging: bool
     scene_version: int
     sim: SimControl
+    scene_key: str = ""
 
 
 @dataclass
@@ -75,6 +76,8 @@ class SandboxState:
     """Critical point being inspected (index in the last computed list)."""
     message: str = ""
     """Last user-facing error, shown in the GUI."""
+    scene_key: str = ""
+    """What the scene dropdown shows: a static scene's name, or "upload: <file>"."""
     scene_version: int = 0
     """Bumped on every scene change; the loop compares to know the sim must re-read it."""
     dragging: bool = False
@@ -114,10 +117,12 @@ class SandboxState:
             self._wake.notify()
             return True
 
-    def load_scene(self, scene: Scene) -> None:
-        """Replace the whole scene (dropdown or upload): also the reset point of the sim."""
+    def load_scene(self, scene: Scene, key: str = "") -> None:
+        """Replace the whole scene (dropdown or upload): also the reset point of the sim.
+        ``key`` is what the scene dropdown then shows."""
         with self._wake:
             self.scene = scene
+            self.scene_key = key
             self.initial_scene = scene
             self.scene_version += 1
             self.selected = 0 if scene.obstacles else None
@@ -197,7 +202,7 @@ class SandboxState:
                 scene=self.scene, view=self.view, dirty=frozenset(self._dirty),
                 selected=self.selected, inspect_index=self.inspect_index,
                 dragging=self.dragging, scene_version=self.scene_version,
-                sim=replace(self.sim),
+                sim=replace(self.sim), scene_key=self.scene_key,
             )
             self._dirty.clear()
             self.sim.step_requests = 0

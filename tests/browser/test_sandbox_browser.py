@@ -216,6 +216,30 @@ def test_bad_upload_shows_error_and_keeps_scene(tab: Any, ui: Any, tmp_path: Pat
     assert sb.state.scene is scene_before
 
 
+def test_good_upload_then_back_to_the_static_scene(tab: Any, ui: Any, tmp_path: Path) -> None:
+    """The dropdown names the uploaded file; choosing the static scene it replaced works
+    (the dropdown kept showing it, so picking it again changed nothing)."""
+    _, page, sb = tab
+    page.get_by_role("tab", name="Scene").click(force=True)
+    default = sb.state.scene
+    good = tmp_path / "my_oval.toml"
+    good.write_text((Path(__file__).resolve().parents[2] / "static_scenes" /
+                     "rankine_oval.toml").read_text())
+    page.locator('input[type="file"]').first.set_input_files(str(good))
+    ui.wait_for(lambda: sb.state.scene.name != default.name, what="the uploaded scene")
+    page.get_by_text("Loaded my_oval.toml").wait_for(timeout=60000)
+    select = page.locator(f'[id="{sb.gui.scene_select._impl.uuid}"]')
+    ui.wait_for(lambda: select.input_value() == "upload: my_oval.toml",
+                what="the dropdown to name the upload")
+    choose(page, sb.gui.scene_select, "fig4_holonomic_go_round")
+    from qhcore.scene import resolve_scene
+
+    fresh = resolve_scene("fig4_holonomic_go_round")  # (an earlier test dragged `default`)
+    ui.wait_for(lambda: sb.state.scene == fresh and not sb.state.has_dirty(),
+                what="the default scene again")
+    ui.settle(page, 1.0)
+
+
 def test_obstacle_editor_and_download(tab: Any, ui: Any) -> None:
     _, page, sb = tab
     page.get_by_role("tab", name="Scene").click(force=True)
