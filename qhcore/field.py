@@ -493,9 +493,7 @@ def grid_points(
     dtype: type[np.floating] = np.float32,
 ) -> tuple[NDArray[np.floating], NDArray[np.floating], NDArray[np.floating]]:
     """``(xs (nx,), ys (ny,), points (ny, nx, 2))`` of a regular grid over the bounds."""
-    (x0, y0), (x1, y1) = bounds
-    xs = np.linspace(x0, x1, nx, dtype=dtype)
-    ys = np.linspace(y0, y1, ny, dtype=dtype)
+    xs, ys = _grid_axes(bounds, nx, ny, dtype)
     pts = np.empty((ny, nx, 2), dtype=dtype)
     pts[..., 0] = xs[None, :]
     pts[..., 1] = ys[:, None]
@@ -527,68 +525,85 @@ def sample_grid(
     Same values as :func:`velocity`, :func:`potential` and :func:`inside_obstacles` on
     :func:`grid_points`, computed in one pass over the obstacles that shares the distances.
     """
-    xs, ys, _ = grid_points(bounds, nx, ny, dtype)
+    xs, ys = _grid_axes(bounds, nx, ny, dtype)
     dt = np.dtype(dtype)
     f = dt.type
-    x = np.broadcast_to(xs[None, :], (ny, nx)).ravel()
-    y = np.broadcast_to(ys[:, None], (ny, nx)).ravel()
-    vx = np.full(x.shape, field.uniform[0], dtype=dt)
-    vy = np.full(x.shape, field.uniform[1], dtype=dt)
-    phi = x * f(-field.uniform[0])
-    phi -= f(field.uniform[1]) * y
-    inside = np.zeros(x.shape, dtype=bool)
-    dx, dy, r2, tmp = (np.empty_like(x) for _ in range(4))
-    hit = np.empty(x.shape, dtype=bool)
-    hit2 = np.empty(x.shape, dtype=bool)
-    core2 = f(field.core_radius**2)
+    ct = np.result_type(dt, np.complex64)
+    c = ct.type
+    # Complex arithmetic: position z = x + i y and velocity w = v_x + i v_y. Obstacle i adds
+    # (q_i + i k_t c_i) d / |d|^2 with d = z - o_i (eq. 2): three complex passes.
+    z = np.empty((ny, nx), dtype=ct)
+    z.real = xs[None, :]
+    z.imag = ys[:, None]
+    w = np.full((ny, nx), c(complex(*field.uniform)), dtype=ct)
+    phi = np.multiply(z.real, f(-field.uniform[0]))
+    phi -= f(field.uniform[1]) * z.imag
+    inside = np.zeros((ny, nx), dtype=bool)
+    d = np.empty_like(z)
+    r = np.empty((ny, nx), dtype=dt)
+    tmp = np.empty_like(r)
+    core = f(field.core_radius)
     for i in range(field.n_obstacles):
-        np.subtract(x, f(field.centres[i, 0]), out=dx)
-        np.subtract(y, f(field.centres[i, 1]), out=dy)
-        np.multiply(dx, dx, out=r2)
-        np.multiply(dy, dy, out=tmp)
-        r2 += tmp
-        r = f(field.radii[i])
-        if field.square[i]:
-            np.abs(dx, out=tmp)
-            np.less(tmp, r, out=hit)
-            np.abs(dy, out=tmp)
-            np.less(tmp, r, out=hit2)
-            hit &= hit2
-            inside |= hit
-        else:
-            np.less(r2, r * r, out=hit)
-            inside |= hit
-        np.maximum(r2, core2, out=r2)
-        np.log(r2, out=tmp)
-        tmp *= f(0.5 * field.q[i])
-        phi -= tmp
-        np.reciprocal(r2, out=r2)  # r2 now holds 1 / |d|^2
-        _add_source_vortex(dx, dy, r2, f(field.q[i]), f(field.k_t * field.circulation[i]),
-                           tmp, vx, vy)
+        cx, cy = field.centres[i]
+        np.subtract(z, c(complex(cx, cy)), out=d)
+        np.abs(d, out=r)
+        _mark_inside(inside, xs, ys, r, cx, cy, field.radii[i], bool(field.square[i]))
+        if r.min() < core:
+            np.maximum(r, core, out=r)
+        np.log(r, out=tmp)
+        tmp *= f(field.q[i])
+        phi -= tmp  # - q ln r
+        np.multiply(r, r, out=r)
+        np.reciprocal(r, out=r)
+        np.multiply(d, c(complex(field.q[i], field.k_t * field.circulation[i])), out=d)
+        np.multiply(d, r, out=d)
+        w += d
     if field.goal is not None:
-        np.subtract(x, f(field.goal[0]), out=dx)
-        np.subtract(y, f(field.goal[1]), out=dy)
-        np.multiply(dx, dx, out=r2)
-        np.multiply(dy, dy, out=tmp)
-        r2 += tmp
+        np.subtract(z, c(complex(*field.goal)), out=d)
+        np.abs(d, out=r)
+        r *= r  # r^2
         if field.goal_model == "harmonic":
-            np.maximum(r2, core2, out=r2)
-            np.log(r2, out=tmp)
+            np.maximum(r, f(field.core_radius**2), out=r)
+            np.log(r, out=tmp)
             tmp *= f(0.5 * field.k_g)
             phi += tmp
-            h = np.reciprocal(r2)
+            h = np.reciprocal(r)
         else:
-            s = r2 * f(field.k)
-            h = _quasi_h(s, r2, field.k)
+            s = r * f(field.k)
+            h = _quasi_h(s, r, field.k)
             e = _ein_fast32(s) if dt == np.float32 else ein(s)
             phi += f(0.5 * field.k_g) * e.astype(dt, copy=False)
-        h *= f(field.k_g)
-        dx *= h
-        vx -= dx
-        dy *= h
-        vy -= dy
-    v = np.stack((vx, vy), axis=-1).reshape(ny, nx, 2)
+        h *= f(-field.k_g)
+        d *= h
+        w += d
     return GridSample(
-        xs=xs, ys=ys, velocity=v, speed=np.hypot(vx, vy).reshape(ny, nx),
-        potential=phi.reshape(ny, nx), inside=inside.reshape(ny, nx),
+        xs=xs, ys=ys, velocity=w.view(dt).reshape(ny, nx, 2), speed=np.abs(w),
+        potential=phi, inside=inside,
     )
+
+
+def _grid_axes(
+    bounds: tuple[tuple[float, float], tuple[float, float]], nx: int, ny: int,
+    dtype: type[np.floating],
+) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
+    (x0, y0), (x1, y1) = bounds
+    return np.linspace(x0, x1, nx, dtype=dtype), np.linspace(y0, y1, ny, dtype=dtype)
+
+
+def _mark_inside(
+    inside: NDArray[np.bool_], xs: NDArray[np.floating], ys: NDArray[np.floating],
+    r: NDArray[np.floating], cx: float, cy: float, radius: float, square: bool,
+) -> None:
+    """Set ``inside`` (ny, nx) where a grid node lies in one body; only the window of
+    nodes round the body is visited. ``r`` (ny, nx) holds the distances to its centre."""
+    i0, i1 = np.searchsorted(xs, [cx - radius, cx + radius])
+    j0, j1 = np.searchsorted(ys, [cy - radius, cy + radius])
+    if i0 >= i1 or j0 >= j1:
+        return
+    f = xs.dtype.type
+    if square:
+        ax = np.abs(xs[i0:i1] - f(cx)) < f(radius)
+        ay = np.abs(ys[j0:j1] - f(cy)) < f(radius)
+        inside[j0:j1, i0:i1] |= ay[:, None] & ax[None, :]
+    else:
+        inside[j0:j1, i0:i1] |= r[j0:j1, i0:i1] < f(radius)

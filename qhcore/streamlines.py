@@ -23,9 +23,9 @@ The point that triggers the stop is not part of the line, so lines never enter b
 leave the bounds (to within the cell size). Both directions from each seed are traced by
 default: lines ``0..n-1`` go downstream (along v), lines ``n..2n-1`` upstream.
 
-Cost: about 20 numpy calls per step on arrays of one entry per line, whatever the number
-of obstacles (200 seeds, both directions, 200 steps: a few ms), plus one pass over the
-grid to build the :class:`FlowGrid` (reuse it when only the seeds change).
+Cost: 13 numpy calls per step on buffers of one entry per line, allocated once, whatever
+the number of obstacles (200 seeds, both directions, 200 steps: about 4 ms), plus one pass
+over the grid to build the :class:`FlowGrid` (reuse it when only the seeds change).
 
 >>> from qhcore.scene import parse_scene
 >>> from qhcore.field import compile_field
@@ -41,8 +41,10 @@ grid to build the :class:`FlowGrid` (reuse it when only the seeds change).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -85,9 +87,8 @@ class FlowGrid:
     ncols: int
     """Padded cells per row."""
     nrows: int
-    coef: tuple[NDArray[np.complex64], NDArray[np.complex64], NDArray[np.complex64],
-                NDArray[np.complex64]]
-    """4 x (ncells,): per cell, u = c0 + fx c1 + fy c2 + fx fy c3 (fx, fy in [0, 1))."""
+    coef: NDArray[np.complex64]
+    """(ncells, 4): per cell, u = c0 + fx c1 + fy c2 + fx fy c3 (fx, fy in [0, 1))."""
     ok: NDArray[np.bool_]
     """(ncells,) True where a line may continue."""
     reason: NDArray[np.uint8]
@@ -99,16 +100,23 @@ class FlowGrid:
     """Ring of padding cells around the bounds."""
 
 
-def _pad_edge(a: NDArray[Any], p: int) -> NDArray[Any]:
-    """``a`` (ny, nx) padded by ``p`` nodes on every side, replicating the edge."""
+def _pad_edge(a: NDArray[Any], lo: int, hi: int) -> NDArray[Any]:
+    """``a`` (ny, nx) padded by ``lo`` nodes before and ``hi`` after on both axes, edges
+    replicated."""
     ny, nx = a.shape
-    out = np.empty((ny + 2 * p, nx + 2 * p), dtype=a.dtype)
-    out[p:p + ny, p:p + nx] = a
-    out[:p, p:p + nx] = a[:1]
-    out[p + ny:, p:p + nx] = a[-1:]
-    out[:, :p] = out[:, p:p + 1]
-    out[:, p + nx:] = out[:, p + nx - 1:p + nx]
+    out = np.empty((ny + lo + hi, nx + lo + hi), dtype=a.dtype)
+    out[lo:lo + ny, lo:lo + nx] = a
+    out[:lo, lo:lo + nx] = a[:1]
+    out[lo + ny:, lo:lo + nx] = a[-1:]
+    out[:, :lo] = out[:, lo:lo + 1]
+    out[:, lo + nx:] = out[:, lo + nx - 1:lo + nx]
     return out
+
+
+def _as_complex(vel: NDArray[Any]) -> NDArray[np.complex64]:
+    """(ny, nx, 2) velocities as (ny, nx) complex64 v_x + i v_y (a view when possible)."""
+    v = np.ascontiguousarray(vel, dtype=np.float32)
+    return v.view(np.complex64)[..., 0]
 
 
 def flow_grid(
@@ -131,58 +139,82 @@ def flow_grid(
     """
     if sample is None:
         xs, ys, pts = grid_points(bounds, resolution, resolution, np.float32)
-        vel = velocity(field, pts)
+        w = _as_complex(velocity(field, pts))
         inside = inside_obstacles(field, pts)
+        spd = np.abs(w)
     else:
-        xs, ys, vel, inside = sample.xs, sample.ys, sample.velocity, sample.inside
+        xs, ys, inside = sample.xs, sample.ys, sample.inside
+        w = _as_complex(sample.velocity)
+        spd = np.asarray(sample.speed, dtype=np.float32)
     nx, ny = len(xs), len(ys)
     dx = float(xs[1] - xs[0])
     dy = float(ys[1] - ys[0])
-    w = (vel[..., 0] + 1j * vel[..., 1]).astype(np.complex64)
-    spd = np.abs(w)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        un = w / spd  # unit directions
-    un[~np.isfinite(un)] = 0.0
-    spd[~np.isfinite(spd)] = np.float32(np.finfo(np.float32).max)
+    # Unit directions; where |v| is 0 (or not finite) there is no direction: 0.
+    inv = np.zeros(spd.shape, dtype=np.float32)
+    np.divide(np.float32(1.0), spd, out=inv, where=spd > 0)
+    inv[~np.isfinite(inv)] = 0.0
+    un = w * inv
     P = int(pad)
     # Padded nodes: (ny + 2P + 1) x (nx + 2P + 1), so cells are (ny + 2P) x (nx + 2P).
-    u = _pad_edge((un.real / np.float32(dx) + 1j * (un.imag / np.float32(dy))).astype(
-        np.complex64), P)
-    u = np.concatenate((u, u[:, -1:]), axis=1)
-    u = np.concatenate((u, u[-1:]), axis=0)
+    if dx == dy:
+        u = _pad_edge(un * np.float32(1.0 / dx), P, P + 1)
+    else:
+        ui = un.copy()
+        ui.real *= np.float32(1.0 / dx)
+        ui.imag *= np.float32(1.0 / dy)
+        u = _pad_edge(ui, P, P + 1)
+    rows, cols = u.shape[0] - 1, u.shape[1] - 1
+    coef = np.empty((rows, cols, 4), dtype=np.complex64)
     a, b, c, d = u[:-1, :-1], u[:-1, 1:], u[1:, :-1], u[1:, 1:]
-    rows, cols = a.shape
-    coef = (np.ascontiguousarray(a).reshape(-1), (b - a).reshape(-1), (c - a).reshape(-1),
-            (d - c - b + a).reshape(-1))
+    coef[..., 0] = a
+    np.subtract(b, a, out=coef[..., 1])
+    np.subtract(c, a, out=coef[..., 2])
+    np.subtract(d, c, out=coef[..., 3])
+    coef[..., 3] -= coef[..., 1]  # d - c - b + a
 
     reason = np.full((rows, cols), _BOUNDS, dtype=np.uint8)
     inner = reason[P:P + ny - 1, P:P + nx - 1]
     inner[...] = _FREE
     s00, s01, s10, s11 = spd[:-1, :-1], spd[:-1, 1:], spd[1:, :-1], spd[1:, 1:]
-    slow = np.maximum(np.maximum(s00, s01), np.maximum(s10, s11)) <= min_speed
-    mean = 0.25 * (un[:-1, :-1] + un[:-1, 1:] + un[1:, :-1] + un[1:, 1:])
-    unresolved = (mean.real * mean.real + mean.imag * mean.imag) < 0.25
-    inner[slow | unresolved] = _STAGNATION
+    if not spd.min() > min_speed:
+        slow = np.maximum(np.maximum(s00, s01), np.maximum(s10, s11)) <= min_speed
+        inner[slow] = _STAGNATION
+    # |mean of the four unit vectors| < 0.5, i.e. |their sum| < 2.
+    total = un[:-1, :-1] + un[:-1, 1:]
+    total += un[1:, :-1]
+    total += un[1:, 1:]
+    np.copyto(inner, np.uint8(_STAGNATION), where=np.abs(total) < 2.0)
     if field.goal is not None:
         gx, gy = field.goal
-        cx = 0.5 * (xs[:-1] + xs[1:]).astype(np.float64) - gx
-        cy = 0.5 * (ys[:-1] + ys[1:]).astype(np.float64) - gy
-        near = (cx * cx)[None, :] + (cy * cy)[:, None] <= goal_radius**2
-        gi = math.floor((gx - float(xs[0])) / dx)
-        gj = math.floor((gy - float(ys[0])) / dy)
+        x_lo, y_lo = float(xs[0]), float(ys[0])
+        # Cells near the goal only: a window round its disc.
+        i0 = max(0, math.floor((gx - goal_radius - x_lo) / dx) - 1)
+        i1 = min(nx - 1, math.ceil((gx + goal_radius - x_lo) / dx) + 1)
+        j0 = max(0, math.floor((gy - goal_radius - y_lo) / dy) - 1)
+        j1 = min(ny - 1, math.ceil((gy + goal_radius - y_lo) / dy) + 1)
+        if i0 < i1 and j0 < j1:
+            cx = 0.5 * (xs[i0:i1] + xs[i0 + 1:i1 + 1]).astype(np.float64) - gx
+            cy = 0.5 * (ys[j0:j1] + ys[j0 + 1:j1 + 1]).astype(np.float64) - gy
+            near = (cx * cx)[None, :] + (cy * cy)[:, None] <= goal_radius**2
+            inner[j0:j1, i0:i1][near] = _GOAL
+        gi = math.floor((gx - x_lo) / dx)
+        gj = math.floor((gy - y_lo) / dy)
         if 0 <= gi < nx - 1 and 0 <= gj < ny - 1:
-            near[gj, gi] = True
-        inner[near] = _GOAL
+            inner[gj, gi] = _GOAL
     ins = inside.view(np.int8) if inside.dtype == np.bool_ else inside.astype(np.int8)
-    corners = ins[:-1, :-1] + ins[:-1, 1:] + ins[1:, :-1] + ins[1:, 1:]
-    inner[corners >= 2] = _OBSTACLE
-    cs = _pad_edge(0.25 * ((s00 + s01) + (s10 + s11)), P)
-    cs = np.concatenate((cs, cs[:, -1:]), axis=1)
-    cs = np.concatenate((cs, cs[-1:]), axis=0)
+    corners = ins[:-1, :-1] + ins[:-1, 1:]
+    corners += ins[1:, :-1]
+    corners += ins[1:, 1:]
+    np.copyto(inner, np.uint8(_OBSTACLE), where=corners >= 2)
+    mean_speed = s00 + s01
+    mean_speed += s10
+    mean_speed += s11
+    mean_speed *= np.float32(0.25)
+    cs = _pad_edge(mean_speed, P, P + 1)
     return FlowGrid(
         x0=float(xs[0]) - P * dx, y0=float(ys[0]) - P * dy, dx=dx, dy=dy, ncols=cols,
-        nrows=rows, coef=coef, ok=(reason == _FREE).reshape(-1), reason=reason.reshape(-1),
-        cell_speed=np.ascontiguousarray(cs, dtype=np.float32).reshape(-1),
+        nrows=rows, coef=coef.reshape(-1, 4), ok=(reason == _FREE).reshape(-1),
+        reason=reason.reshape(-1), cell_speed=cs.reshape(-1),
         bounds=((float(xs[0]), float(ys[0])), (float(xs[-1]), float(ys[-1]))), pad=P,
     )
 
@@ -192,12 +224,10 @@ class Streamlines:
     """Traced lines. L = number of lines, S = ``max_steps``.
 
     Line ``i`` is ``points[i, :lengths[i]]``; entries past ``lengths[i]`` are NaN.
+    ``points`` and ``speed`` are built on first use from the compact history the tracer
+    keeps (:func:`line_segments` reads that history directly).
     """
 
-    points: NDArray[np.float32]
-    """(L, S + 1, 2) positions, units; point 0 is the seed."""
-    speed: NDArray[np.float32]
-    """(L, S + 1) |v| at each point (mean of its grid cell), units/s; NaN past the end."""
     lengths: NDArray[np.int64]
     """(L,) number of valid points (0 when the seed itself is in a stop cell)."""
     seed_index: NDArray[np.int64]
@@ -208,11 +238,39 @@ class Streamlines:
     """(L,) why each line stopped: ``STOP_REASONS[reason[i]]``."""
     step: float
     """Step length, units."""
+    max_steps: int
+    z_index: NDArray[np.complex64] = dataclasses.field(repr=False)
+    """(T, L) positions in the grid's index coordinates, T <= S + 1 (steps actually run)."""
+    cells: NDArray[np.intp] = dataclasses.field(repr=False)
+    """(T, L) flat grid cell of each position (may be out of range past a line's end)."""
+    grid: FlowGrid = dataclasses.field(repr=False)
 
     @property
     def valid(self) -> NDArray[np.bool_]:
         """(L, S + 1) True for the points that belong to a line."""
-        return np.arange(self.points.shape[1])[None, :] < self.lengths[:, None]
+        return np.arange(self.max_steps + 1)[None, :] < self.lengths[:, None]
+
+    @cached_property
+    def points(self) -> NDArray[np.float32]:
+        """(L, S + 1, 2) positions, units; point 0 is the seed; NaN past each line's end."""
+        nt, nl = self.z_index.shape
+        out = np.full((nl, self.max_steps + 1, 2), np.nan, dtype=np.float32)
+        zt = np.ascontiguousarray(self.z_index.T).view(np.float32).reshape(nl, nt, 2)
+        body = out[:, :nt]
+        np.multiply(zt, np.array([self.grid.dx, self.grid.dy], dtype=np.float32), out=body)
+        body += np.array([self.grid.x0, self.grid.y0], dtype=np.float32)
+        body[~self.valid[:, :nt]] = np.nan
+        return out
+
+    @cached_property
+    def speed(self) -> NDArray[np.float32]:
+        """(L, S + 1) |v| at each point (mean of its grid cell), units/s; NaN past the end."""
+        nt, nl = self.z_index.shape
+        out = np.full((nl, self.max_steps + 1), np.nan, dtype=np.float32)
+        spd = self.grid.cell_speed.take(self.cells.T, mode="clip")
+        spd[~self.valid[:, :nt]] = np.nan
+        out[:, :nt] = spd
+        return out
 
 
 def _cells(grid: FlowGrid, z: NDArray[np.complex64]) -> NDArray[np.intp]:
@@ -229,95 +287,110 @@ def _cells(grid: FlowGrid, z: NDArray[np.complex64]) -> NDArray[np.intp]:
     return np.maximum(kf, -1.0, out=kf).astype(np.intp)
 
 
-def _all_stopped(grid: FlowGrid, block: NDArray[np.complex64], alive: NDArray[np.bool_]) -> bool:
-    """Update ``alive`` (L,) with a block (B, L) of history; True once no line is alive."""
-    alive &= grid.ok.take(_cells(grid, block), mode="clip").all(axis=0)
-    return not alive.any()
-
-
 def _run_bilinear(
-    grid: FlowGrid, hist: NDArray[np.complex64], hd: NDArray[np.complex64],
-    hd15: NDArray[np.complex64], hd05: NDArray[np.complex64], max_steps: int,
-) -> tuple[NDArray[np.complex64], int]:
-    """The AB2 loop on the bilinear direction; fills ``hist`` (S + 1, L) from row 0."""
-    # One Adams-Bashforth-2 step per pass: z += h (3/2 u_n - 1/2 u_{n-1}) (Euler first).
-    # Lines are not frozen when they stop: where each one stopped is read afterwards from
-    # the whole history at once, which keeps the loop to a few array operations.
-    c0, c1, c2, c3 = grid.coef
-    ncols = np.float32(grid.ncols)
-    alive = np.ones(hist.shape[1], dtype=bool)
-    z = hist[0]
-    u_prev: NDArray[np.complex64] | None = None
+    grid: FlowGrid, hist: NDArray[np.complex64], khist: NDArray[np.intp],
+    h15: NDArray[np.complex64], max_steps: int,
+) -> int:
+    """The AB2 loop on the bilinear direction: fills ``hist`` (S + 1, L) from row 0 and
+    ``khist`` with the cell of each row but the last; returns the steps run."""
+    # One Adams-Bashforth-2 step per pass, v = 1.5 h u: z' = z + v - v_prev / 3 (at the
+    # first step v_prev = v: Euler). Lines are not frozen when they stop: where each one
+    # stopped is read afterwards from the cells, which keeps the loop to 13 array
+    # operations, on buffers allocated once (every view below is made outside the loop).
+    nl = hist.shape[1]
+    tab = grid.coef
+    fl = np.empty(2 * nl, dtype=np.float32)
+    fl_z = fl.view(np.complex64)
+    kz = np.empty(nl, dtype=np.complex64)
+    kz_re = kz.real
+    frac = np.zeros(2 * nl, dtype=np.complex64)
+    frac_re = frac.real
+    fx, fy = frac[0::2], frac[1::2]
+    to_cell = np.complex64(1.0 - 1j * grid.ncols)  # Re((x + i y)(1 - i n)) = x + n y
+    u = np.empty(nl, dtype=np.complex64)
+    t = np.empty(nl, dtype=np.complex64)
+    v = np.empty(nl, dtype=np.complex64)
+    v_prev = np.empty(nl, dtype=np.complex64)
+    third = np.float32(1.0 / 3.0)
+    alive = np.ones(nl, dtype=bool)
+    ok = grid.ok
     for it in range(max_steps):
+        z = hist[it]
         zz = z.view(np.float32)
-        fl = np.floor(zz)
-        fc = (zz - fl).astype(np.complex64)
-        fx = fc[0::2]
-        fy = fc[1::2]
-        kf = fl[1::2] * ncols
-        kf += fl[0::2]
-        k = kf.astype(np.intp)
-        u = c3.take(k, mode="clip")
-        u *= fy
-        u += c1.take(k, mode="clip")
+        np.floor(zz, out=fl)
+        k = khist[it]
+        np.multiply(fl_z, to_cell, out=kz)
+        np.copyto(k, kz_re, casting="unsafe")
+        np.subtract(zz, fl, out=frac_re)
+        c = tab.take(k, axis=0, mode="clip")
+        np.multiply(c[:, 3], fy, out=u)
+        u += c[:, 1]
         u *= fx
-        u += c0.take(k, mode="clip")
-        t = c2.take(k, mode="clip")
-        t *= fy
+        u += c[:, 0]
+        np.multiply(c[:, 2], fy, out=t)
         u += t
-        if u_prev is None:
-            du = u * hd
-        else:
-            du = u * hd15
-            du -= u_prev * hd05
-        z = np.add(z, du, out=hist[it + 1])
-        u_prev = u
-        if it % 32 == 31 and _all_stopped(grid, hist[it - 31: it + 2], alive):
-            return hist[: it + 2], it + 1
-    return hist, max_steps
+        np.multiply(u, h15, out=v)
+        z_next = np.add(z, v, out=hist[it + 1])
+        np.multiply(v_prev if it else v, third, out=t)
+        z_next -= t
+        v, v_prev = v_prev, v
+        if it % 32 == 31:
+            alive &= ok.take(khist[it - 31: it + 1], mode="clip").all(axis=0)
+            if not alive.any():
+                return it + 1
+    return max_steps
 
 
 def _run_nearest(
-    grid: FlowGrid, hist: NDArray[np.complex64], hd15: NDArray[np.complex64],
-    hd05: NDArray[np.complex64], max_steps: int,
-) -> tuple[NDArray[np.complex64], int]:
-    """The AB2 loop on the nearest node of a 2x finer grid; ``hist`` as in bilinear."""
-    c0, c1, c2, c3 = (c.reshape(grid.nrows, grid.ncols) for c in grid.coef)
+    grid: FlowGrid, hist: NDArray[np.complex64], khist: NDArray[np.intp],
+    h15: NDArray[np.complex64], max_steps: int,
+) -> int:
+    """The AB2 loop on the nearest node of a 2x finer grid; arguments as in bilinear."""
+    c0, c1, c2, c3 = (grid.coef[:, j].reshape(grid.nrows, grid.ncols) for j in range(4))
     fine = np.empty((2 * grid.nrows, 2 * grid.ncols), dtype=np.complex64)
     fine[0::2, 0::2] = c0
     fine[0::2, 1::2] = c0 + 0.5 * c1
     fine[1::2, 0::2] = c0 + 0.5 * c2
     fine[1::2, 1::2] = fine[0::2, 1::2] + 0.5 * c2 + 0.25 * c3
     tab = fine.reshape(-1)
-    ncf = np.float32(2 * grid.ncols)
+    nl = hist.shape[1]
+    to_cell = np.complex64(1.0 - 2j * grid.ncols)
     # Fine coordinates w = 2 z + (1 + i) / 2: floor(w) is the nearest fine node.
     off = np.complex64(0.5 + 0.5j)
     hist[0] = hist[0] * np.float32(2.0) + off
-    a15, a05 = hd15 * np.float32(2.0), hd05 * np.float32(2.0)
-    alive = np.ones(hist.shape[1], dtype=bool)
-    w = hist[0]
-    u_prev = np.zeros(hist.shape[1], dtype=np.complex64)  # set at step 0 (Euler start)
+    h15 = h15 * np.float32(2.0)
+    fl = np.empty(2 * nl, dtype=np.float32)
+    fl_z = fl.view(np.complex64)
+    kz = np.empty(nl, dtype=np.complex64)
+    kz_re = kz.real
+    k = np.empty(nl, dtype=np.intp)
+    v = np.empty(nl, dtype=np.complex64)
+    v_prev = np.empty(nl, dtype=np.complex64)
+    t = np.empty(nl, dtype=np.complex64)
+    third = np.float32(1.0 / 3.0)
+    alive = np.ones(nl, dtype=bool)
     done = max_steps
     for it in range(max_steps):
-        fl = np.floor(w.view(np.float32))
-        kf = fl[1::2] * ncf
-        kf += fl[0::2]
-        u = tab.take(kf.astype(np.intp), mode="clip")
-        if it == 0:
-            u_prev = u
-        du = u * a15
-        du -= u_prev * a05
-        w = np.add(w, du, out=hist[it + 1])
-        u_prev = u
+        w = hist[it]
+        np.floor(w.view(np.float32), out=fl)
+        np.multiply(fl_z, to_cell, out=kz)
+        np.copyto(k, kz_re, casting="unsafe")
+        np.multiply(tab.take(k, mode="clip"), h15, out=v)
+        w_next = np.add(w, v, out=hist[it + 1])
+        np.multiply(v_prev if it else v, third, out=t)
+        w_next -= t
+        v, v_prev = v_prev, v
         if it % 32 == 31:
-            block = (hist[it - 31: it + 2] - off) * np.float32(0.5)
-            if _all_stopped(grid, block, alive):
+            block = (hist[it - 31: it + 1] - off) * np.float32(0.5)
+            alive &= grid.ok.take(_cells(grid, block), mode="clip").all(axis=0)
+            if not alive.any():
                 done = it + 1
                 break
-    hist = hist[: done + 1]
-    hist -= off
-    hist *= np.float32(0.5)
-    return hist, done
+    body = hist[: done + 1]
+    body -= off
+    body *= np.float32(0.5)
+    khist[:done] = _cells(grid, body[:done])
+    return done
 
 
 def trace_streamlines(
@@ -344,10 +417,9 @@ def trace_streamlines(
 
     ``interpolation="bilinear"`` (default) interpolates the direction inside each cell
     (second order). ``"nearest"`` takes the direction at the nearest node of a grid twice
-    as fine (the bilinear values at half-cell spacing, built once per call): about half
-    the operations per step, first order (lines typically within 0.1-0.3 cell of the
-    bilinear ones; exact for a uniform flow), for previews while dragging. Stop rules are
-    the same.
+    as fine (the bilinear values at half-cell spacing, built once per call): fewer
+    operations per step, first order (lines typically within 0.1-0.3 cell of the
+    bilinear ones; exact for a uniform flow). Stop rules are the same.
     """
     s = np.asarray(seeds, dtype=np.float64).reshape(-1, 2)
     if grid is None:
@@ -365,6 +437,8 @@ def trace_streamlines(
         raise ValueError(f"step must be positive and finite, got {step}")
     if grid.pad < 2 * h / min(grid.dx, grid.dy) + 1:
         raise ValueError(f"step {h} is too long for the grid's padding of {grid.pad} cells")
+    if interpolation not in ("bilinear", "nearest"):
+        raise ValueError(f"interpolation must be 'bilinear' or 'nearest', got {interpolation!r}")
     n = s.shape[0]
     dirs = {"both": (1, -1), "forward": (1,), "backward": (-1,)}[direction]
     nl = n * len(dirs)
@@ -372,43 +446,24 @@ def trace_streamlines(
     seed_index = np.tile(np.arange(n, dtype=np.int64), len(dirs))
     px = np.clip((s[seed_index, 0] - grid.x0) / grid.dx, 0.0, grid.ncols - 1)
     py = np.clip((s[seed_index, 1] - grid.y0) / grid.dy, 0.0, grid.nrows - 1)
-    z = (px + 1j * py).astype(np.complex64)
-    hd = (h * sign).astype(np.complex64)
-    hd15 = (1.5 * h * sign).astype(np.complex64)
-    hd05 = (0.5 * h * sign).astype(np.complex64)
     hist = np.empty((max_steps + 1, nl), dtype=np.complex64)
-    hist[0] = z
-    done: int
-    if interpolation == "nearest":
-        hist, done = _run_nearest(grid, hist, hd15, hd05, max_steps)
-    elif interpolation == "bilinear":
-        hist, done = _run_bilinear(grid, hist, hd, hd15, hd05, max_steps)
-    else:
-        raise ValueError(f"interpolation must be 'bilinear' or 'nearest', got {interpolation!r}")
+    hist[0] = px + 1j * py
+    khist = np.empty((max_steps + 1, nl), dtype=np.intp)
+    h15 = (1.5 * h * sign).astype(np.complex64)
+    run = _run_nearest if interpolation == "nearest" else _run_bilinear
+    done = run(grid, hist, khist, h15, max_steps)
     nt = done + 1
-    ht = np.ascontiguousarray(hist.T)  # (L, T): one transpose, then contiguous passes
-    kh = _cells(grid, ht)
-    okh = grid.ok.take(kh, mode="clip")
-    first_bad = np.argmin(okh, axis=1)
-    stopped = ~okh[np.arange(nl), first_bad]
+    khist[done] = _cells(grid, hist[done])
+    zh, kh = hist[:nt], khist[:nt]
+    okh = grid.ok.take(kh, mode="clip")  # (T, L)
+    first_bad = np.argmin(okh, axis=0)
+    cols = np.arange(nl)
+    stopped = ~okh[first_bad, cols]
     lengths = np.where(stopped, first_bad, nt).astype(np.int64)
-    kend = kh[np.arange(nl), np.minimum(lengths, done)]
+    kend = kh[np.minimum(lengths, done), cols]
     reason = np.where(stopped, grid.reason.take(kend, mode="clip"), _MAX_STEPS).astype(np.uint8)
-    invalid = np.arange(nt)[None, :] >= lengths[:, None]  # (L, T)
-    points = np.empty((nl, max_steps + 1, 2), dtype=np.float32)
-    body = points[:, :nt]
-    np.multiply(ht.view(np.float32).reshape(nl, nt, 2),
-                np.array([grid.dx, grid.dy], dtype=np.float32), out=body)
-    body += np.array([grid.x0, grid.y0], dtype=np.float32)
-    body[invalid] = np.nan
-    points[:, nt:] = np.nan
-    speed = np.empty((nl, max_steps + 1), dtype=np.float32)
-    spd = grid.cell_speed.take(kh, mode="clip")
-    spd[invalid] = np.nan
-    speed[:, :nt] = spd
-    speed[:, nt:] = np.nan
-    return Streamlines(points=points, speed=speed, lengths=lengths, seed_index=seed_index,
-                       direction=sign, reason=reason, step=h)
+    return Streamlines(lengths=lengths, seed_index=seed_index, direction=sign, reason=reason,
+                       step=h, max_steps=max_steps, z_index=zh, cells=kh, grid=grid)
 
 
 def even_seeds(
@@ -449,21 +504,34 @@ def line_segments(
 
     Returns ``(segments, speeds)``: segments (M, 2, 3) float32 with the given ``z`` (or
     (M, 2, 2) when ``z`` is None), units; speeds (M, 2) float32, |v| at both ends, units/s.
-    M = sum(max(lengths - 1, 0)).
+    M = sum(max(lengths - 1, 0)); line 0's segments come first, in order, then line 1's.
     """
-    t = lines.speed.shape[1]
-    pair = np.arange(t - 1)[None, :] < (lines.lengths[:, None] - 1)  # (L, S)
-    idx = np.flatnonzero(pair)
-    a = idx + idx // (t - 1)  # flat index of a segment's first point in (L, S + 1)
-    pts = lines.points.reshape(-1, 2)
-    spd = lines.speed.reshape(-1)
-    dim = 2 if z is None else 3
-    seg = np.empty((idx.shape[0], 2, dim), dtype=np.float32)
-    seg[:, 0, :2] = pts.take(a, axis=0)
-    seg[:, 1, :2] = pts.take(a + 1, axis=0)
-    if z is not None:
-        seg[:, :, 2] = z
-    sp = np.empty((idx.shape[0], 2), dtype=np.float32)
-    sp[:, 0] = spd.take(a)
-    sp[:, 1] = spd.take(a + 1)
+    nl = lines.z_index.shape[1]
+    g = lines.grid
+    # Flat (T, L) history index of every segment's two ends, line-major: segment j of a
+    # line starting at segment ``start`` of the output begins at step j - start.
+    n_seg = np.maximum(lines.lengths - 1, 0)
+    m = int(n_seg.sum())
+    start = np.cumsum(n_seg) - n_seg
+    ends = np.empty((m, 2), dtype=np.intp)
+    first = ends[:, 0]
+    np.multiply(np.arange(m, dtype=np.intp), nl, out=first)
+    first += np.repeat(np.arange(nl, dtype=np.intp) - start * nl, n_seg)
+    np.add(first, nl, out=ends[:, 1])
+    # World positions as complex numbers x + i y, so one gather fetches both coordinates.
+    zi = lines.z_index
+    world = np.empty(zi.shape, dtype=np.complex64)
+    np.multiply(zi.real, np.float32(g.dx), out=world.real)
+    np.multiply(zi.imag, np.float32(g.dy), out=world.imag)
+    world += np.complex64(complex(g.x0, g.y0))
+    pairs = world.reshape(-1).take(ends)  # (M, 2)
+    if z is None:
+        seg = pairs.view(np.float32).reshape(m, 2, 2)
+    else:
+        seg = np.empty((m, 2, 3), dtype=np.float32)
+        flat = seg.reshape(2 * m, 3)  # 1-D passes: an (M, 2) pass would loop over pairs
+        flat[:, 0] = pairs.real.reshape(-1)
+        flat[:, 1] = pairs.imag.reshape(-1)
+        flat[:, 2] = z
+    sp = g.cell_speed.take(lines.cells.reshape(-1).take(ends), mode="clip")
     return seg, sp

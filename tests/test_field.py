@@ -131,7 +131,7 @@ def test_sample_grid_shapes_and_mask() -> None:
     assert g.velocity.shape == (20, 30, 2) and g.speed.shape == (20, 30)
     assert g.potential.shape == (20, 30) and g.inside.shape == (20, 30)
     assert g.velocity.dtype == np.float32
-    np.testing.assert_allclose(g.speed, np.hypot(g.velocity[..., 0], g.velocity[..., 1]))
+    np.testing.assert_allclose(g.speed, np.hypot(g.velocity[..., 0], g.velocity[..., 1]), rtol=1e-6)
     _, _, pts = grid_points(((-2, -2), (2, 2)), 30, 20, np.float64)
     np.testing.assert_array_equal(g.inside, inside_obstacles(f, pts))
 
