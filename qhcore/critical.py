@@ -39,11 +39,13 @@ of a purely harmonic field is a saddle (the paper's point). The quasi-harmonic g
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 from qhcore.field import (
     CompiledField,
@@ -143,99 +145,147 @@ def _holo(field: CompiledField) -> _Holo:
                  abs_a=np.abs(a))
 
 
-def _vj(
+def _newton(
     field: CompiledField, holo: _Holo, z: NDArray[np.complex128]
 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128], NDArray[np.float64],
-           NDArray[np.float64], NDArray[np.float64]]:
-    """Velocity, Jacobian and scales at the points z = x + i y (S,), all float64.
+           NDArray[np.float64]]:
+    """Velocity, Newton step, scale and nearest singular distance at z = x + i y (S,).
 
-    Returns ``(v, w1, gs, scale, near)``: v = v_x + i v_y (S,); the Jacobian is
-    J = [[Re w1, -Im w1], [-Im w1, -Re w1]] + gs[0] I + gs[1] e e^T with e = p - goal
-    (``gs`` (2, S), zero without a quasi-harmonic goal); ``scale`` (S,) is |U| +
-    sum_m |a_m| / |p - z_m| + the goal's speed scale (the size of the terms that cancel at a
-    stagnation point: convergence is relative to it); ``near`` (S,) is the distance to the
-    nearest singular point.
+    Returns ``(v, delta, scale, near)``: v = v_x + i v_y (S,); delta = -J^{-1} v (S,), zero
+    where J is singular; ``scale`` (S,) is |U| + sum_m |a_m| / |p - z_m| + the goal's speed
+    scale (the size of the terms that cancel at a stagnation point: convergence is
+    relative to it); ``near`` (S,) is the distance to the nearest singular point.
+
+    J acts on a displacement as J dz = alpha dz + beta conj(dz) (alpha real): the
+    holomorphic part gives beta = conj(w'), the quasi-harmonic goal's
+    -k_g (h I + 2 h' e e^T) gives alpha = -k_g (h + h' r^2) and adds -k_g h' e^2 to beta
+    (e = p - goal, h' = dh / d(r^2)). Then det J = alpha^2 - |beta|^2 and
+    delta = (alpha v - beta conj(v)) / (|beta|^2 - alpha^2).
     """
     n = z.shape[0]
-    w = np.full(n, holo.w0, dtype=np.complex128)
-    w1 = np.zeros(n, dtype=np.complex128)
-    gs = np.zeros((2, n))
-    near = np.full(n, np.inf)
-    scale = np.full(n, abs(holo.w0))
+    alpha: NDArray[np.float64] | float = 0.0
     if holo.z.size:
         d = z[:, None] - holo.z
         ad = np.abs(d)
-        tiny = ad < field.core_radius
-        if tiny.any():
+        if ad.min() < field.core_radius:
+            tiny = ad < field.core_radius
             d[tiny] = field.core_radius
             ad[tiny] = field.core_radius
+        idx = ad.argmin(axis=1)
+        rows = np.arange(n)
+        near = ad[rows, idx]
+        nearest: NDArray[np.complex128] | None = d[rows, idx]
         inv = 1.0 / d
         t = holo.a * inv
-        w += t.sum(axis=1)
-        w1 = -(t * inv).sum(axis=1)
-        scale += (holo.abs_a / ad).sum(axis=1)
-        near = ad.min(axis=1)
-    v = w.conj()
+        w = t.sum(axis=1)
+        w += holo.w0
+        t *= inv
+        beta = -np.conj(t.sum(axis=1))  # conj(w'), w' = -sum a / (z - z_m)^2
+        np.divide(holo.abs_a, ad, out=ad)
+        scale = ad.sum(axis=1)
+        scale += abs(holo.w0)
+    else:
+        nearest = None
+        w = np.full(n, holo.w0, dtype=np.complex128)
+        beta = np.zeros(n, dtype=np.complex128)
+        near = np.full(n, np.inf)
+        scale = np.full(n, abs(holo.w0))
+    v = np.conj(w)
     if field.goal is not None and field.goal_model != "harmonic":
         e = z - complex(field.goal[0], field.goal[1])
-        r2 = e.real * e.real + e.imag * e.imag
+        r2 = e.real * e.real
+        r2 += e.imag * e.imag
         k, kg = field.k, field.k_g
         s = k * r2
-        small = s < 1e-3
-        r2s = np.where(small, 1.0, r2)
         em1 = np.expm1(-s)
-        h = np.where(small, k * (1 - s / 2 + s * s / 6), -em1 / r2s)
-        hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4),
-                      (2 * k * (em1 + 1) + 2 * em1 / r2s) / r2s)
-        v -= kg * h * e
-        scale += kg * (h * np.sqrt(r2) + np.sqrt(k))
-        gs[0] = -kg * h
-        gs[1] = -kg * hr
-    return v, w1, gs, scale, near
-
-
-def _newton_step(
-    field: CompiledField, z: NDArray[np.complex128], v: NDArray[np.complex128],
-    w1: NDArray[np.complex128], gs: NDArray[np.float64],
-) -> NDArray[np.complex128]:
-    """The Newton step -J^{-1} v as a complex number (zero where J is singular)."""
-    a, b = w1.real + gs[0], -w1.imag
-    c, d = -w1.imag, -w1.real + gs[0]
-    if field.goal is not None and field.goal_model != "harmonic":
-        e = z - complex(field.goal[0], field.goal[1])
-        a = a + gs[1] * e.real * e.real
-        b = b + gs[1] * e.real * e.imag
-        c = c + gs[1] * e.real * e.imag
-        d = d + gs[1] * e.imag * e.imag
-    det = a * d - b * c
+        small = s < 1e-3
+        if small.any():
+            r2s = np.where(small, 1.0, r2)
+            h = np.where(small, k * (1 - s / 2 + s * s / 6), -em1 / r2s)
+            hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4),
+                          (2 * k * (em1 + 1) + 2 * em1 / r2s) / r2s)
+        else:
+            h = -em1 / r2
+            hr = em1 / r2
+            hr += k * (em1 + 1)
+            hr *= 2.0 / r2
+        h *= kg  # k_g h
+        v -= h * e
+        scale += h * np.sqrt(r2)
+        scale += kg * math.sqrt(k)
+        hr *= -0.5 * kg  # -k_g h'
+        alpha = hr * r2
+        alpha -= h
+        beta += hr * e * e
+    if nearest is None:
+        det = np.abs(beta)
+        det *= det
+        det -= alpha * alpha  # |beta|^2 - alpha^2 = -det J
+        delta = alpha * v
+        delta -= beta * np.conj(v)
+    else:
+        # Newton on G = conj(p - z_n) v, z_n the nearest singular point: G has the same
+        # zeros but no pole at z_n, so seeds near a body converge quadratically instead of
+        # creeping up on it. dG = a dz + b conj(dz) with a = conj(p - z_n) alpha and
+        # b = v + conj(p - z_n) beta; delta = (conj(a) G - b conj(G)) / (|b|^2 - |a|^2).
+        cn = np.conj(nearest)
+        g = cn * v
+        a = cn * alpha
+        b = cn * beta
+        b += v
+        det = np.abs(b)
+        det *= det
+        det -= np.abs(a) ** 2
+        delta = np.conj(a) * g
+        delta -= b * np.conj(g)
     ok = np.abs(det) > 1e-300
-    det = np.where(ok, det, np.inf)
-    return ((b * v.imag - d * v.real) + 1j * (c * v.real - a * v.imag)) / det
+    if not ok.all():
+        det = np.where(ok, det, np.inf)
+    delta /= det
+    return v, delta, scale, near
+
+
 # --------------------------------------------------------------------------- seeding
 
 
 def _grid_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[np.float64]:
-    """Cell centres where both components change sign, and nodes where |v| is a local min."""
-    vx, vy = v[..., 0].astype(np.float64), v[..., 1].astype(np.float64)
+    """Cell centres where both components change sign, and interior nodes where |v| is a
+    strict local minimum over their 8 neighbours."""
+    vx, vy = v[..., 0], v[..., 1]
 
-    def changes(c: NDArray[np.float64]) -> NDArray[np.bool_]:
-        corners = np.stack((c[:-1, :-1], c[:-1, 1:], c[1:, :-1], c[1:, 1:]))
-        return (corners.min(axis=0) <= 0.0) & (corners.max(axis=0) >= 0.0)
+    def same_sign(pos: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        out = pos[:-1, :-1] & pos[:-1, 1:]
+        out &= pos[1:, :-1]
+        out &= pos[1:, 1:]
+        return out
 
-    iy, ix = np.nonzero(changes(vx) & changes(vy))
+    # A corner at exactly 0 counts as a change (it is neither > 0 nor < 0).
+    steady = same_sign(vx > 0) | same_sign(vx < 0) | same_sign(vy > 0) | same_sign(vy < 0)
+    iy, ix = np.nonzero(~steady)
     xs64, ys64 = xs.astype(np.float64), ys.astype(np.float64)
     cells = np.stack((0.5 * (xs64[ix] + xs64[ix + 1]), 0.5 * (ys64[iy] + ys64[iy + 1])), axis=-1)
-    sp = np.hypot(vx, vy)
-    sp = np.where(np.isfinite(sp), sp, np.inf)
-    c = sp[1:-1, 1:-1]
-    is_min = np.ones(c.shape, dtype=bool)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            if dy or dx:
-                is_min &= c < sp[1 + dy: sp.shape[0] - 1 + dy, 1 + dx: sp.shape[1] - 1 + dx]
+    sp2 = vx * vx + vy * vy
+    lowest_neighbour = ndimage.minimum_filter(sp2, footprint=_RING, mode="nearest")
+    is_min = sp2 < lowest_neighbour
+    is_min[[0, -1], :] = False
+    is_min[:, [0, -1]] = False
     jy, jx = np.nonzero(is_min)
-    nodes = np.stack((xs64[jx + 1], ys64[jy + 1]), axis=-1)
+    nodes = np.stack((xs64[jx], ys64[jy]), axis=-1)
     return np.concatenate((cells, nodes), axis=0)
+
+
+_RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=bool)
+"""The 8 neighbours of a node."""
+_RING3 = np.exp(2j * np.pi * np.arange(3) / 3)
+"""Three seeds round a singular point (unit offsets)."""
+_PAIR_PATTERN = np.array([0, 0.05j, -0.05j, 0.25j, -0.25j, 0.25, -0.25])
+"""Seeds round the midpoint of a close pair, in units of the pair's axis (i: across it)."""
+
+
+def _thin(n: int, step: int) -> NDArray[np.intp]:
+    """Every ``step``-th index of ``range(n)``, always with the last one."""
+    idx = np.arange(0, n, step)
+    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
 
 def _singular_seeds(field: CompiledField, cell: float) -> NDArray[np.float64]:
@@ -247,36 +297,40 @@ def _singular_seeds(field: CompiledField, cell: float) -> NDArray[np.float64]:
     m = sing.shape[0]
     if m == 0:
         return np.concatenate(out) if out else np.zeros((0, 2))
-    diff = sing[:, None, :] - sing[None, :, :]
-    dist = np.sqrt((diff * diff).sum(-1))
+    zs = sing[:, 0] + 1j * sing[:, 1]
+    dist = np.abs(zs[:, None] - zs[None, :])
     np.fill_diagonal(dist, np.inf)
     nn = dist.min(axis=1)
-    ang = np.linspace(0.0, 2 * np.pi, 3, endpoint=False)
-    ring = np.stack((np.cos(ang), np.sin(ang)), axis=-1)
     rad = 0.35 * np.minimum(cell, np.where(np.isfinite(nn), nn, cell))
-    out.append((sing[:, None, :] + rad[:, None, None] * ring[None]).reshape(-1, 2))
+    ring = (zs[:, None] + rad[:, None] * _RING3[None, :]).reshape(-1)
+    out.append(np.stack((ring.real, ring.imag), axis=-1))
     if m > 1:
         # Each point's 3 nearest neighbours give a pair; close pairs get a finer pattern.
         k = min(3, m - 1)
-        nbr = np.argsort(dist, axis=1)[:, :k]
+        nbr = np.argpartition(dist, k - 1, axis=1)[:, :k] if k < m - 1 else np.argsort(
+            dist, axis=1)[:, :k]
         i = np.repeat(np.arange(m), k)
         j = nbr.reshape(-1)
-        pairs = np.unique(np.stack((np.minimum(i, j), np.maximum(i, j)), axis=-1), axis=0)
-        a, b = sing[pairs[:, 0]], sing[pairs[:, 1]]
-        mid = 0.5 * (a + b)
-        axis = b - a
-        perp = np.stack((-axis[:, 1], axis[:, 0]), axis=-1)
-        offsets = np.array([[0, 0], [0, 0.05], [0, -0.05], [0, 0.25], [0, -0.25],
-                            [0.25, 0], [-0.25, 0]])
-        pts = mid[:, None, :] + offsets[None, :, :1] * axis[:, None] + offsets[
-            None, :, 1:] * perp[:, None]
-        close = dist[pairs[:, 0], pairs[:, 1]] < 3 * cell
-        out.append(pts[close].reshape(-1, 2))
-        out.append(mid[~close])
+        key = np.unique(np.minimum(i, j) * m + np.maximum(i, j))
+        pa, pb = key // m, key % m
+        mid = 0.5 * (zs[pa] + zs[pb])
+        axis = zs[pb] - zs[pa]
+        close = dist[pa, pb] < 3 * cell
+        # Along the pair's axis and across it (i axis), round the midpoint.
+        pts = (mid[close, None] + axis[close, None] * _PAIR_PATTERN[None, :]).reshape(-1)
+        far = mid[~close]
+        out.append(np.stack((pts.real, pts.imag), axis=-1))
+        out.append(np.stack((far.real, far.imag), axis=-1))
     return np.concatenate(out, axis=0)
 
 
 # --------------------------------------------------------------------------- public
+
+_STALL_START = 4
+"""From this iteration on, a seed whose residual has not fallen by ..."""
+_STALL_RATIO = 0.5
+"""... this factor over two iterations is dropped (it is not near a root)."""
+
 
 
 def classify_many(
@@ -353,8 +407,7 @@ def find_critical_points(
     else:
         # Seed from the display grid, thinned to about ``grid`` nodes per side.
         st = max(1, min(len(sample.xs), len(sample.ys)) // grid)
-        ix = np.unique(np.r_[0:len(sample.xs):st, len(sample.xs) - 1])
-        iy = np.unique(np.r_[0:len(sample.ys):st, len(sample.ys) - 1])
+        ix, iy = _thin(len(sample.xs), st), _thin(len(sample.ys), st)
         xs, ys, vgrid = sample.xs[ix], sample.ys[iy], sample.velocity[np.ix_(iy, ix)]
     cell = max((x1 - x0) / max(len(xs) - 1, 1), (y1 - y0) / max(len(ys) - 1, 1))
     seeds = np.concatenate((_grid_seeds(xs, ys, vgrid), _singular_seeds(field, cell)), axis=0)
@@ -367,40 +420,51 @@ def find_critical_points(
     # Damped Newton, one evaluation per iteration, in complex numbers z = x + i y: each
     # seed keeps its best point ``base`` and a step; a trial base + step that lowers
     # |v| / scale becomes the new base (and gives the next Newton step, never more than
-    # half-way to the nearest singular point), one that does not halves the step.
+    # half-way to the nearest singular point), one that does not halves the step. The
+    # cost is in the number of array operations, not their length: seeds are dropped as
+    # soon as they converge, stall, wander off or follow another seed.
     base = seeds[:, 0] + 1j * seeds[:, 1]
     step = np.zeros_like(base)
     best = np.full(base.shape[0], np.inf)
+    best_prev = best
     found: list[NDArray[np.complex128]] = []
+    known = np.zeros(0, dtype=np.complex128)
     for it in range(max_iter):
         if base.shape[0] == 0:
             break
         trial = base + step
-        v, w1, gs, scale, near = _vj(field, holo, trial)
-        res = np.abs(v)
-        rel = res / scale
-        conv = res <= tol * scale
+        v, newton, scale, near = _newton(field, holo, trial)
+        rel = np.abs(v)
+        rel /= scale
+        conv = rel <= tol
         if conv.any():
             # One more Newton step polishes a converged point to machine precision.
-            found.append(trial[conv] + _newton_step(field, trial[conv], v[conv], w1[conv],
-                                                    gs[:, conv]))
+            found.append(trial[conv] + newton[conv])
+            known = np.concatenate(found)
         better = rel < best  # False for NaN
-        newton = _newton_step(field, trial, v, w1, gs)
         limit = np.minimum(0.5 * near, max_step)
-        newton *= np.minimum(1.0, limit / np.maximum(np.abs(newton), 1e-300))
+        limit /= np.maximum(np.abs(newton), 1e-300)
+        newton *= np.minimum(limit, 1.0)
         base = np.where(better, trial, base)
+        best_before = best_prev
+        best_prev = best
         best = np.where(better, rel, best)
-        step = np.where(better, newton, 0.5 * step)
-        keep = ~conv & (base.real >= lo[0]) & (base.real <= hi[0]) & (
-            base.imag >= lo[1]) & (base.imag <= hi[1])
+        step *= 0.5
+        step = np.where(better, newton, step)
+        keep = ~conv
+        if it % 2:
+            keep &= (base.real >= lo[0]) & (base.real <= hi[0]) & (
+                base.imag >= lo[1]) & (base.imag <= hi[1])
         # Newton converges quadratically near a root: a seed still far off after a few
         # damped steps is wandering (or heading for a non-zero minimum of |v|).
         if it >= 8:
             keep &= best < (0.1 if it < 14 else 1e-3)
-        if found and it % 2:
+        if it >= _STALL_START:
+            # ... and one that has not halved its residual in two iterations has stalled.
+            keep &= best < _STALL_RATIO * best_before
+        if known.size:
             # Seeds that reached an already found point converge to it: drop them.
-            known = np.concatenate(found)
-            keep &= np.abs(base[:, None] - known[None, :]).min(axis=1) > 1e-5 * extent
+            keep &= np.abs(base[:, None] - known[None, :]).min(axis=1) > 1e-4 * extent
         if it % 4 == 3:
             # Seeds that have met another seed follow the same path: keep one of each.
             q = np.round(base / (1e-6 * extent))
@@ -408,12 +472,13 @@ def find_critical_points(
             uniq = np.zeros(base.shape[0], dtype=bool)
             uniq[first] = True
             keep &= uniq
-        base, step, best = base[keep], step[keep], best[keep]
+        if not keep.all():
+            base, step, best, best_prev = base[keep], step[keep], best[keep], best_prev[keep]
 
     if not found:
         return []
     zc = np.concatenate(found)
-    v, _, _, scale, near = _vj(field, holo, zc)
+    v, _, scale, near = _newton(field, holo, zc)
     res = np.abs(v)
     ok = np.isfinite(res) & (res <= 10 * tol * scale)
     ok &= (zc.real >= x0) & (zc.real <= x1) & (zc.imag >= y0) & (zc.imag <= y1)
@@ -433,7 +498,8 @@ def find_critical_points(
         cand, res, inside = cand[~inside], res[~inside], inside[~inside]
     jacs = jacobian(field, cand)
     kinds, eigs = classify_many(jacs, rtol_kind)
-    order = np.lexsort((cand[:, 0], cand[:, 1]))
+    # By y, then x; y rounded so that points on one axis keep their x order.
+    order = np.lexsort((cand[:, 0], np.round(cand[:, 1] / (1e-9 * extent))))
     # One object per critical point (a handful), not a loop over grid points.
     return [CriticalPoint(position=cand[i].copy(), kind=kinds[i], eigenvalues=eigs[i].copy(),
                           jacobian=jacs[i].copy(), residual=float(res[i]),

@@ -95,6 +95,25 @@ def test_point_inside_a_body_is_flagged() -> None:
     assert find_critical_points(f, PAPER_BOUNDS, include_inside=False) == []
 
 
+@pytest.mark.parametrize(("q", "dist"), [(0.05, 0.1), (0.02, 0.3), (0.2, 0.05)])
+@pytest.mark.parametrize("use_sample", [False, True])
+def test_saddle_hugging_a_source_next_to_a_sink(q: float, dist: float, use_sample: bool) -> None:
+    # Source q at 0, harmonic sink k_g = 1 at (dist, 0): on the far side of the source
+    # q / s = 1 / (dist + s), so a saddle sits at s = q dist / (1 - q), far below the
+    # seeding grid's spacing (0.005 for the first case), inside the source's body.
+    bounds = ((-1.0, -1.0), (1.0, 1.0))
+    f = compile_field(parse_scene({
+        "name": "hug", "bounds": bounds,
+        "goal": {"position": [dist, 0.0], "model": "harmonic", "k_g": 1.0},
+        "obstacles": [{"position": [0.0, 0.0], "q": q, "radius": 0.02}],
+    }))
+    sample = sample_grid(f, bounds, 200, 200) if use_sample else None
+    (cp,) = find_critical_points(f, bounds, sample=sample)
+    np.testing.assert_allclose(cp.position, [-q * dist / (1 - q), 0.0], atol=1e-12)
+    assert cp.kind == "saddle"
+    assert cp.inside_obstacle == (q * dist / (1 - q) < 0.02)
+
+
 def flow(obstacles: list[dict[str, Any]], u: float, angle: float = 0.0,
          bounds: tuple[tuple[float, float], tuple[float, float]] = ((-3, -2), (3, 2)),
          **goal: Any) -> Any:
