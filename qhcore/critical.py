@@ -248,9 +248,8 @@ def _newton(
 # --------------------------------------------------------------------------- seeding
 
 
-def _grid_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[np.float64]:
-    """Cell centres where both components change sign, and interior nodes where |v| is a
-    strict local minimum over their 8 neighbours."""
+def _sign_change_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[np.float64]:
+    """Centres of the cells where both velocity components change sign."""
     vx, vy = v[..., 0], v[..., 1]
 
     def same_sign(pos: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -263,15 +262,19 @@ def _grid_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[
     steady = same_sign(vx > 0) | same_sign(vx < 0) | same_sign(vy > 0) | same_sign(vy < 0)
     iy, ix = np.nonzero(~steady)
     xs64, ys64 = xs.astype(np.float64), ys.astype(np.float64)
-    cells = np.stack((0.5 * (xs64[ix] + xs64[ix + 1]), 0.5 * (ys64[iy] + ys64[iy + 1])), axis=-1)
-    sp2 = vx * vx + vy * vy
+    return np.stack((0.5 * (xs64[ix] + xs64[ix + 1]), 0.5 * (ys64[iy] + ys64[iy + 1])), axis=-1)
+
+
+def _local_min_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[np.float64]:
+    """Interior nodes where |v| is a strict minimum over their 8 neighbours (two roots in
+    one cell, or a near miss, show no sign change)."""
+    sp2 = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]
     lowest_neighbour = ndimage.minimum_filter(sp2, footprint=_RING, mode="nearest")
     is_min = sp2 < lowest_neighbour
     is_min[[0, -1], :] = False
     is_min[:, [0, -1]] = False
     jy, jx = np.nonzero(is_min)
-    nodes = np.stack((xs64[jx], ys64[jy]), axis=-1)
-    return np.concatenate((cells, nodes), axis=0)
+    return np.stack((xs[jx].astype(np.float64), ys[jy].astype(np.float64)), axis=-1)
 
 
 _RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=bool)
@@ -404,13 +407,17 @@ def find_critical_points(
     if sample is None:
         xs, ys, pts = grid_points(((x0, y0), (x1, y1)), grid, grid, np.float64)
         vgrid = velocity(field, pts)
+        changes = _sign_change_seeds(xs, ys, vgrid)
     else:
-        # Seed from the display grid, thinned to about ``grid`` nodes per side.
+        # Sign changes on the whole display grid (seeds within half a fine cell of a root
+        # converge in a few steps); local minima on the grid thinned to ``grid`` per side.
+        changes = _sign_change_seeds(sample.xs, sample.ys, sample.velocity)
         st = max(1, min(len(sample.xs), len(sample.ys)) // grid)
         ix, iy = _thin(len(sample.xs), st), _thin(len(sample.ys), st)
         xs, ys, vgrid = sample.xs[ix], sample.ys[iy], sample.velocity[np.ix_(iy, ix)]
     cell = max((x1 - x0) / max(len(xs) - 1, 1), (y1 - y0) / max(len(ys) - 1, 1))
-    seeds = np.concatenate((_grid_seeds(xs, ys, vgrid), _singular_seeds(field, cell)), axis=0)
+    seeds = np.concatenate((changes, _local_min_seeds(xs, ys, vgrid),
+                            _singular_seeds(field, cell)), axis=0)
     pad = 0.05 * extent
     lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
     seeds = seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]

@@ -508,30 +508,33 @@ def line_segments(
     """
     nl = lines.z_index.shape[1]
     g = lines.grid
-    # Flat (T, L) history index of every segment's two ends, line-major: segment j of a
-    # line starting at segment ``start`` of the output begins at step j - start.
+    # Flat (T, L) history index of every segment's first point, line-major: segment j of
+    # a line whose segments start at ``start`` in the output begins at step j - start.
+    # Its second point is the same index one row on (the history shifted by a row).
     n_seg = np.maximum(lines.lengths - 1, 0)
     m = int(n_seg.sum())
     start = np.cumsum(n_seg) - n_seg
-    ends = np.empty((m, 2), dtype=np.intp)
-    first = ends[:, 0]
-    np.multiply(np.arange(m, dtype=np.intp), nl, out=first)
+    first = np.arange(m, dtype=np.intp)
+    first *= nl
     first += np.repeat(np.arange(nl, dtype=np.intp) - start * nl, n_seg)
-    np.add(first, nl, out=ends[:, 1])
-    # World positions as complex numbers x + i y, so one gather fetches both coordinates.
-    zi = lines.z_index
-    world = np.empty(zi.shape, dtype=np.complex64)
-    np.multiply(zi.real, np.float32(g.dx), out=world.real)
-    np.multiply(zi.imag, np.float32(g.dy), out=world.imag)
-    world += np.complex64(complex(g.x0, g.y0))
-    pairs = world.reshape(-1).take(ends)  # (M, 2)
-    if z is None:
-        seg = pairs.view(np.float32).reshape(m, 2, 2)
-    else:
-        seg = np.empty((m, 2, 3), dtype=np.float32)
-        flat = seg.reshape(2 * m, 3)  # 1-D passes: an (M, 2) pass would loop over pairs
-        flat[:, 0] = pairs.real.reshape(-1)
-        flat[:, 1] = pairs.imag.reshape(-1)
-        flat[:, 2] = z
-    sp = g.cell_speed.take(lines.cells.reshape(-1).take(ends), mode="clip")
+    zf = lines.z_index.reshape(-1)
+    kf = lines.cells.reshape(-1)
+    dim = 2 if z is None else 3
+    seg = np.empty((m, 2, dim), dtype=np.float32)
+    sp = np.empty((m, 2), dtype=np.float32)
+    zi = np.empty(m, dtype=np.complex64)
+    ki = np.empty(m, dtype=np.intp)
+    for end in (0, 1):
+        rows = zf[end * nl:] if end else zf
+        np.take(rows, first, out=zi)
+        # One 1-D pass per coordinate, straight into the output (an (M, 2) pass would
+        # loop over pairs).
+        for axis, part, scale, origin in ((0, zi.real, g.dx, g.x0), (1, zi.imag, g.dy, g.y0)):
+            out = seg[:, end, axis]
+            np.multiply(part, np.float32(scale), out=out)
+            out += np.float32(origin)
+        np.take(kf[end * nl:] if end else kf, first, out=ki)
+        np.take(g.cell_speed, ki, mode="clip", out=sp[:, end])
+    if z is not None:
+        seg[:, :, 2] = z
     return seg, sp
