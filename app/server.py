@@ -15,6 +15,7 @@ from pathlib import Path
 
 import viser
 
+from app.allocator import keep_freed_memory
 from app.gui import GuiHandles, build_gui, connect
 from app.loop import DrawTarget, SandboxLoop, overview_pose, set_overview_camera
 from app.main import UsageError
@@ -154,6 +155,7 @@ class SandboxServer:
 def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,
           shared: bool = False) -> int:
     """Run the sandbox until Ctrl-C; a bad scene or busy port raises :class:`UsageError`."""
+    keep_freed_memory()  # no page-fault storm on every update (see app/allocator.py)
     sandbox = SandboxServer(scene, host, port, shared)
     mode = "one scene shared by every tab" if shared else "one sandbox per browser tab"
     print(f"qh-sandbox: serving {sandbox.scene_key!r} ({mode}) at {sandbox.url}", flush=True)

@@ -27,6 +27,7 @@ import viser
 import zstandard
 from websockets.sync.client import connect
 
+from app.allocator import keep_freed_memory
 from app.server import SandboxServer
 
 OBSTACLE = "/drag/obstacle_1"
@@ -133,7 +134,12 @@ def main() -> None:
                     help="no drag-start message: updates at the idle (full) surface resolution")
     ap.add_argument("--interval", type=float, default=0.05,
                     help="s between drag messages after an update (the client sends <= 20/s)")
+    ap.add_argument("--allocator", choices=("sandbox", "default"), default="sandbox",
+                    help="'sandbox': glibc keeps freed memory, as `qh-sandbox` sets it "
+                    "(app/allocator.py); 'default': glibc's defaults")
     args = ap.parse_args()
+    if args.allocator == "sandbox":
+        keep_freed_memory()
     res = run(args.updates, args.interval, drag_start=not args.full_resolution)
     print(f"{'drag updates':28s} {res['updates']}")
     print(f"{'latency median / p95, ms':28s} {res['latency_median_ms']} / {res['latency_p95_ms']}"
@@ -142,7 +148,7 @@ def main() -> None:
           f"{res['draw_median_ms']}")
     print(f"{'bytes per update, median':28s} {res['bytes_per_update_median']}"
           f"   (max {res['bytes_per_update_max']}; target < 1 MB)")
-    print(json.dumps(res))
+    print(json.dumps({**res, "allocator": args.allocator}))
 
 
 if __name__ == "__main__":

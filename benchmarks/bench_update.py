@@ -17,6 +17,10 @@ maximum length per direction (200 cells), with body points masked so that it sto
 too. Only its integration loop is timed (the same calls ``streamplot`` makes, without the
 LineCollection); the whole ``Axes.streamplot`` call on the Agg backend is shown as well.
 
+The process's allocator is set as the sandbox sets it (``--allocator sandbox``, see
+app/allocator.py: glibc keeps freed memory instead of page-faulting it back in on every
+update); ``--allocator default`` measures glibc's defaults.
+
 Prints a table; the last line is one JSON object.
 """
 
@@ -35,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from app.allocator import keep_freed_memory
 from qhcore.critical import find_critical_points
 from qhcore.field import compile_field, sample_grid
 from qhcore.scene import parse_scene
@@ -155,7 +160,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=30, help="timed updates (median)")
     parser.add_argument("--peer-runs", type=int, default=3, help="timed streamplot runs")
     parser.add_argument("--obstacles", type=int, default=10)
+    parser.add_argument("--allocator", choices=("sandbox", "default"), default="sandbox",
+                        help="'sandbox': glibc keeps freed memory, as qh-sandbox sets it "
+                        "(app/allocator.py); 'default': glibc's defaults")
     args = parser.parse_args(argv)
+    allocator = args.allocator
+    if allocator == "sandbox" and not keep_freed_memory():
+        allocator = "default (not glibc)"
 
     scene = bench_scene(args.obstacles)
     field = compile_field(scene)
@@ -206,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     print(f"qh-sandbox update benchmark: {args.obstacles} obstacles, {args.runs} runs "
           f"(streamplot: {args.peer_runs}); python {platform.python_version()}, "
-          f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}")
+          f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}, "
+          f"allocator {allocator}")
     width = max(len(r[0]) for r in rows)
     print(f"  {'stage':<{width}}  {'median':>9}     {'best':>9}")
     for name, ms, low in rows:
@@ -227,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         "update_nearest_ms": round(near["update_ms"], 3),
         "update_best_ms": round(best["update_ms"], 3),
         "load_average": round(load, 2),
+        "allocator": allocator,
         "speedup": round(speedup, 2),
         "obstacles": args.obstacles,
         "seeds": len(seeds),
