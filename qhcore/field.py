@@ -56,9 +56,8 @@ __all__ = [
 
 EULER_GAMMA = 0.5772156649015329
 _EIN_SERIES_MAX = 1e-2
-_EIN_LUT_MAX = 24.0
-"""Beyond this s, E1(s) < 2e-12 and Ein(s) = ln s + gamma to float32 precision."""
 _EIN_LUT_N = 16384
+"""Intervals of the float32 look-up table of Ein(s) - ln(1 + s) over u = s / (1 + s)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -269,29 +268,37 @@ def ein(s: ArrayLike) -> NDArray[np.floating]:
     return out.astype(out_dtype, copy=False)
 
 
-def _ein_table() -> NDArray[np.float64]:
-    s = np.linspace(0.0, _EIN_LUT_MAX, _EIN_LUT_N + 1)
-    tab = np.asarray(ein(s), dtype=np.float64)
-    tab = np.append(tab, tab[-1])  # guard entry: the index may reach _EIN_LUT_N
-    tab.flags.writeable = False
-    return tab
+def _ein_table() -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Values and slopes (per table step) of c(u) = Ein(s) - ln(1 + s) at u = s / (1 + s)
+    = 0, 1/N, ..., 1: c is smooth on [0, 1] (s^2 / 4 near 0, gamma + ln u + E1(s) near 1),
+    so one table covers every s >= 0."""
+    u = np.linspace(0.0, 1.0, _EIN_LUT_N + 1)
+    c = np.full(u.shape, EULER_GAMMA)  # the limit at u = 1 (s = inf)
+    s = u[:-1] / (1.0 - u[:-1])
+    c[:-1] = np.asarray(ein(s), dtype=np.float64) - np.log1p(s)
+    value = np.append(c, c[-1])  # guard entry: the index may reach N
+    slope = np.append(np.diff(value), 0.0)
+    tabs = (value.astype(np.float32), slope.astype(np.float32))
+    for t in tabs:
+        t.flags.writeable = False
+    return tabs
 
 
 def _ein_fast32(s: NDArray[np.float32]) -> NDArray[np.float32]:
-    """Ein(s) for float32 display grids: a linear look-up table on [0, 24] (error below
-    2e-7) and ln s + gamma beyond (where E1(s) < 2e-12). ``s`` is overwritten."""
-    t = np.minimum(s, np.float32(_EIN_LUT_MAX)) * np.float32(_EIN_LUT_N / _EIN_LUT_MAX)
-    i = t.astype(np.intp)
-    t -= i
-    tab = _EIN_TABLE32
-    lo = tab.take(i)
-    out = tab.take(i + 1)
-    out -= lo
-    out *= t
-    out += lo
-    far = s > np.float32(_EIN_LUT_MAX)
-    if far.any():
-        out[far] = np.log(s[far]) + np.float32(EULER_GAMMA)
+    """Ein(s) for float32 display grids (s >= 0, not modified): ln(1 + s) plus a linear
+    look-up table in u = s / (1 + s); no masks, no branches. Measured against :func:`ein`:
+    absolute error below 1e-7 for s <= 1, relative error below 2e-7 beyond (float32)."""
+    out = np.log1p(s)
+    u = s + np.float32(1.0)
+    np.divide(s, u, out=u)
+    u *= np.float32(_EIN_LUT_N)
+    i = u.astype(np.intp)
+    u -= i
+    value, slope = _EIN_TABLE32
+    frac = slope.take(i)
+    frac *= u
+    frac += value.take(i)
+    out += frac
     return out
 
 
@@ -406,8 +413,7 @@ def singular_points(field: CompiledField) -> NDArray[np.float64]:
     return np.concatenate(pts, axis=0) if pts else np.zeros((0, 2))
 
 
-_EIN_TABLE32 = _ein_table().astype(np.float32)
-_EIN_TABLE32.flags.writeable = False
+_EIN_TABLE32 = _ein_table()
 
 
 def inside_obstacles(field: CompiledField, p: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
@@ -568,12 +574,19 @@ def sample_grid(
             tmp *= f(0.5 * field.k_g)
             phi += tmp
             h = np.reciprocal(r)
+            h *= f(-field.k_g)
         else:
+            # v = -k_g k g(s) e with g(s) = (1 - e^-s) / s, s = k r^2 (g(0) = 1: s is
+            # floored at a tiny value, where expm1 is exact, instead of masked).
             s = r * f(field.k)
-            h = _quasi_h(s, r, field.k)
+            np.maximum(s, f(1e-30), out=s)
+            h = np.negative(s)
+            np.expm1(h, out=h)
+            h /= s
+            h *= f(field.k_g * field.k)
             e = _ein_fast32(s) if dt == np.float32 else ein(s)
-            phi += f(0.5 * field.k_g) * e.astype(dt, copy=False)
-        h *= f(-field.k_g)
+            e *= f(0.5 * field.k_g)
+            phi += e
         d *= h
         w += d
     return GridSample(
