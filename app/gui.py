@@ -285,11 +285,8 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
 
     def edit_selected(key: str, lo: float, hi: float) -> Callable[[Any], None]:
         def apply(v: Any) -> None:
-            i = state.selected
-            if i is None:
-                return
             value = v if key == "shape" else _clamp(float(v), lo, hi, key)
-            state.edit_scene(lambda s: s.replace_obstacle(i, **{key: value}), "gizmos")
+            state.edit_selected(lambda s, i: s.replace_obstacle(i, **{key: value}), "gizmos")
         return apply
     h.ob_q.on_update(user(edit_selected("q", -100.0, 100.0)))
     h.ob_circulation.on_update(user(edit_selected("circulation", -100.0, 100.0)))
@@ -311,14 +308,7 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
 
     @h.ob_remove.on_click
     def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
-        i = state.selected
-        if i is None:
-            state.set_message("Select an obstacle to remove first.")
-            return
-        if state.edit_scene(lambda s: s.with_updates(
-                obstacles=[o for j, o in enumerate(s.obstacles) if j != i]), "gizmos"):
-            n = len(state.scene.obstacles)
-            state.select(min(i, n - 1) if n else None)
+        state.remove_selected()
 
     uploaded: dict[str, Scene] = {}
     """This sandbox's last uploaded scene by dropdown key (choosing it again reloads it)."""

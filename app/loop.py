@@ -99,6 +99,10 @@ def compute_field(scene: Scene, view_n_vertices: int, surface: str, height_scale
     return FieldResult(f, mesh, seg, sp, crit, 1e3 * (time.perf_counter() - t0))
 
 
+ERROR_RETRY_S = (0.2, 2.0)
+"""A failing pass is retried after 0.2 s, doubling to 2 s while the same error repeats."""
+
+
 class SandboxLoop(threading.Thread):
     """Computes and draws for one :class:`SandboxState`; stop with ``state.close()``."""
 
@@ -128,16 +132,25 @@ class SandboxLoop(threading.Thread):
     # -- thread ----------------------------------------------------------------------------
 
     def run(self) -> None:
+        last_error, backoff = "", 0.0
         while not self.state.closed:
             self.state.wait(FRAME_S)
             if self.state.closed:
                 break
             try:
                 self.pass_once()
-            except Exception:  # keep the sandbox alive; show the problem in the panel
-                traceback.print_exc()
-                self.state.set_message("Internal error while drawing (see the server log).")
-                time.sleep(0.2)
+            except Exception as exc:  # keep the sandbox alive; show the problem in the panel
+                what = f"{type(exc).__name__}: {exc}"[:160]
+                if what != last_error:  # one traceback per distinct error, not one a frame
+                    traceback.print_exc()
+                    last_error, backoff = what, ERROR_RETRY_S[0]
+                else:
+                    backoff = min(2.0 * backoff, ERROR_RETRY_S[1])
+                self.state.set_message(
+                    f"Internal error while drawing ({what}); see the server log.")
+                time.sleep(backoff)
+            else:
+                last_error = ""
 
     def pass_once(self) -> None:
         snap = self.state.take()

@@ -103,19 +103,50 @@ class SandboxState:
         Returns True when the edit was applied. The scene stays as it was on error.
         """
         with self._wake:
-            try:
-                new = edit(self.scene)
-            except (SceneError, ValueError) as err:
-                self.message = str(err).splitlines()[0] if str(err) else type(err).__name__
-                self._dirty.add("gui")
-                self._wake.notify()
+            return self._edit_locked(edit, layers)
+
+    def edit_selected(self, edit: Callable[[Scene, int], Scene], *layers: Layer) -> bool:
+        """``edit(scene, i)`` for the selected obstacle ``i``; the selection and the scene
+        are read under one lock (another tab of a shared sandbox may remove the obstacle
+        meanwhile). False, with a message, when no obstacle is selected."""
+        with self._wake:
+            i = self._selected_locked()
+            return i is not None and self._edit_locked(lambda s: edit(s, i), layers)
+
+    def remove_selected(self) -> bool:
+        """Remove the selected obstacle and select its successor (or the new last one)."""
+        with self._wake:
+            i = self._selected_locked()
+            if i is None or not self._edit_locked(lambda s: s.with_updates(
+                    obstacles=[o for j, o in enumerate(s.obstacles) if j != i]), ("gizmos",)):
                 return False
-            self.scene = new
-            self.scene_version += 1
-            self.message = ""
-            self._dirty.update(("field", "objects", "gui", *layers))
-            self._wake.notify()
+            n = len(self.scene.obstacles)
+            self.selected = min(i, n - 1) if n else None
             return True
+
+    def _selected_locked(self) -> int | None:
+        i = self.selected
+        if i is None or not 0 <= i < len(self.scene.obstacles):
+            self.message = "Select an obstacle first."
+            self._dirty.add("gui")
+            self._wake.notify()
+            return None
+        return i
+
+    def _edit_locked(self, edit: Callable[[Scene], Scene], layers: tuple[Layer, ...]) -> bool:
+        try:
+            new = edit(self.scene)
+        except (SceneError, ValueError) as err:
+            self.message = str(err).splitlines()[0] if str(err) else type(err).__name__
+            self._dirty.add("gui")
+            self._wake.notify()
+            return False
+        self.scene = new
+        self.scene_version += 1
+        self.message = ""
+        self._dirty.update(("field", "objects", "gui", *layers))
+        self._wake.notify()
+        return True
 
     def load_scene(self, scene: Scene, key: str = "") -> None:
         """Replace the whole scene (dropdown or upload): also the reset point of the sim.

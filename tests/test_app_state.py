@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import pytest
@@ -40,6 +41,49 @@ def test_bad_edit_keeps_scene_and_says_why() -> None:
     assert st.scene is before
     assert st.edit_scene(_set_field("k_t", 2.0))
     assert st.scene.field.k_t == 2.0 and st.message == ""
+
+
+def test_editing_an_obstacle_another_tab_removed() -> None:
+    # Shared sandbox: tab A selected obstacle 1, tab B removed it; A's edit and remove must
+    # say so and change nothing (they read the selection and the scene under one lock).
+    st = _state()
+    st.select(1)
+    assert st.remove_selected()  # "tab B"
+    assert len(st.scene.obstacles) == 1 and st.selected == 0
+    st.selected = 1  # tab A's stale selection
+    before = st.scene
+    assert not st.edit_selected(lambda s, i: s.replace_obstacle(i, q=0.5))
+    assert not st.remove_selected()
+    assert st.scene is before and st.message == "Select an obstacle first."
+    st.selected = 0
+    assert st.edit_selected(lambda s, i: s.replace_obstacle(i, q=0.5))
+    assert st.scene.obstacles[0].q == 0.5 and st.message == ""
+    assert st.remove_selected() and st.scene.obstacles == () and st.selected is None
+
+
+def test_a_repeating_draw_error_is_logged_once_and_retried_slower(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from app.loop import ERROR_RETRY_S, SandboxLoop
+
+    st = _state()
+    calls: list[float] = []
+
+    class Broken(SandboxLoop):
+        def pass_once(self) -> None:
+            calls.append(time.perf_counter())
+            raise RuntimeError("mesh has no vertices")
+
+    loop = Broken(st, None, None, None)  # type: ignore[arg-type]  # never drawn
+    loop.start()
+    time.sleep(2.5)
+    st.close()
+    loop.join(timeout=5)
+    err = capsys.readouterr().err
+    assert err.count("Traceback") == 1 and "mesh has no vertices" in err
+    assert "RuntimeError: mesh has no vertices" in st.message
+    gaps = [b - a for a, b in itertools.pairwise(calls)]
+    assert 3 <= len(calls) <= 6  # 0.2, 0.4, 0.8, 1.6 s apart instead of 12 retries
+    assert gaps[0] >= ERROR_RETRY_S[0] and gaps[-1] > 2 * gaps[0]
 
 
 def test_targets_cover_every_draggable() -> None:
