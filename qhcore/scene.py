@@ -322,12 +322,19 @@ def _loc(loc: tuple[int | str, ...]) -> str:
     return out
 
 
+_SCENE_KEYS = frozenset(name for model in (Scene, FieldParams, Goal, Obstacle, Robot, Human,
+                                           Simulation) for name in model.model_fields)
+"""Every key a scene file can have, at any depth."""
+
+
 def _one_line(err: ValidationError, source: str) -> str:
     first = err.errors()[0]
-    # pydantic appends the failing union arm or the class name to loc; drop those.
-    loc = tuple(p for p in first["loc"] if not (isinstance(p, str) and p[:1].isupper()))
-    loc = tuple(p for p in loc if p not in ("function-after[_finite(), float]",
-                                            "constrained-float", "float", "none"))
+    # pydantic puts tags of union arms and validators into loc ("function-after[...]",
+    # "float", "none", class names); keep only the scene's own keys and list indices (and
+    # an unknown key, which is the problem).
+    raw = first["loc"]
+    loc = tuple(p for n, p in enumerate(raw) if isinstance(p, int) or p in _SCENE_KEYS or (
+        first["type"] == "extra_forbidden" and n == len(raw) - 1))
     msg = first["msg"]
     if first["type"] == "extra_forbidden":
         msg = "unknown key"

@@ -134,6 +134,13 @@ def test_scene_is_frozen() -> None:
         ({"bounds": [[0, 0], [1, 1]]}, "f.toml: name: Field required"),
         (scene(robot={"position": [0, 0], "max_steer_deg": 95}),
          "f.toml: robot.max_steer_deg: Input should be less than 90"),
+        # union arms and validator tags never leak into the key
+        (scene(goal="x"), "f.toml: goal: Input should be a valid dictionary"),
+        (scene(human={"position": [0, 0], "speed": None}),
+         "f.toml: human.speed: Input should be a valid number"),
+        (scene(robot={"position": "zz"}), "f.toml: robot.position: Input should be a valid"),
+        (scene(robot={"position": [0, 0], "model": "car", "wheelbase": 2, "colour": 1}),
+         "f.toml: robot.colour: unknown key"),
     ],
 )
 def test_errors_name_the_file_and_key_in_one_line(data: dict[str, object], expected: str) -> None:
