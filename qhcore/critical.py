@@ -407,14 +407,13 @@ def find_critical_points(
     if sample is None:
         xs, ys, pts = grid_points(((x0, y0), (x1, y1)), grid, grid, np.float64)
         vgrid = velocity(field, pts)
-        changes = _sign_change_seeds(xs, ys, vgrid)
     else:
-        # Sign changes on the whole display grid (seeds within half a fine cell of a root
-        # converge in a few steps); local minima on the grid thinned to ``grid`` per side.
-        changes = _sign_change_seeds(sample.xs, sample.ys, sample.velocity)
+        # Seed from the display grid, thinned to about ``grid`` nodes per side (seeding
+        # from every display cell saves a Newton pass but costs more than one).
         st = max(1, min(len(sample.xs), len(sample.ys)) // grid)
         ix, iy = _thin(len(sample.xs), st), _thin(len(sample.ys), st)
         xs, ys, vgrid = sample.xs[ix], sample.ys[iy], sample.velocity[np.ix_(iy, ix)]
+    changes = _sign_change_seeds(xs, ys, vgrid)
     cell = max((x1 - x0) / max(len(xs) - 1, 1), (y1 - y0) / max(len(ys) - 1, 1))
     seeds = np.concatenate((changes, _local_min_seeds(xs, ys, vgrid),
                             _singular_seeds(field, cell)), axis=0)

@@ -149,20 +149,22 @@ def flow_grid(
     nx, ny = len(xs), len(ys)
     dx = float(xs[1] - xs[0])
     dy = float(ys[1] - ys[0])
-    # Unit directions; where |v| is 0 (or not finite) there is no direction: 0.
+    # Unit directions; where |v| is 0 (or NaN) there is no direction: 0 (1 / inf is 0).
     inv = np.zeros(spd.shape, dtype=np.float32)
     np.divide(np.float32(1.0), spd, out=inv, where=spd > 0)
-    inv[~np.isfinite(inv)] = 0.0
     un = w * inv
     P = int(pad)
     # Padded nodes: (ny + 2P + 1) x (nx + 2P + 1), so cells are (ny + 2P) x (nx + 2P).
     if dx == dy:
-        u = _pad_edge(un * np.float32(1.0 / dx), P, P + 1)
+        un *= np.float32(1.0 / dx)  # index units; |un| = 1 / dx
+        u = _pad_edge(un, P, P + 1)
+        unit_sum_min = 2.0 / dx
     else:
-        ui = un.copy()
-        ui.real *= np.float32(1.0 / dx)
-        ui.imag *= np.float32(1.0 / dy)
-        u = _pad_edge(ui, P, P + 1)
+        u = un.copy()
+        u.real *= np.float32(1.0 / dx)
+        u.imag *= np.float32(1.0 / dy)
+        u = _pad_edge(u, P, P + 1)
+        unit_sum_min = 2.0
     rows, cols = u.shape[0] - 1, u.shape[1] - 1
     coef = np.empty((rows, cols, 4), dtype=np.complex64)
     a, b, c, d = u[:-1, :-1], u[:-1, 1:], u[1:, :-1], u[1:, 1:]
@@ -183,7 +185,7 @@ def flow_grid(
     total = un[:-1, :-1] + un[:-1, 1:]
     total += un[1:, :-1]
     total += un[1:, 1:]
-    np.copyto(inner, np.uint8(_STAGNATION), where=np.abs(total) < 2.0)
+    np.copyto(inner, np.uint8(_STAGNATION), where=np.abs(total) < unit_sum_min)
     if field.goal is not None:
         gx, gy = field.goal
         x_lo, y_lo = float(xs[0]), float(ys[0])
