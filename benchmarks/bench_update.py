@@ -6,8 +6,10 @@ One update, as the sandbox does it on every drag, with 10 obstacles:
 
 * field: a 200 x 200 float32 grid of velocity, speed and Phi (plus the body mask);
 * streamlines: 200 seeds (Halton, outside the bodies), both directions, up to 200 steps
-  of one grid cell, stopping at bodies, the goal, the bounds and stagnation; the direction
-  grid is built from the field grid; then the (M, 2, 3) segments viser draws;
+  of one grid cell each way, stopping at bodies, the goal, the bounds and stagnation; the
+  direction grid is built from the field grid; then the (M, 2, 3) segments viser draws.
+  (matplotlib counts a line traced both ways as one line, of up to ``maxlength`` in all:
+  a row also times lines of up to 200 steps in all, 100 each way);
 * critical: every critical point in the bounds (seeded from the field grid).
 
 The peer is matplotlib's streamplot on the same grid velocities and the same seeds
@@ -20,6 +22,10 @@ LineCollection); the whole ``Axes.streamplot`` call on the Agg backend is shown 
 The process's allocator is set as the sandbox sets it (``--allocator sandbox``, see
 app/allocator.py: glibc keeps freed memory instead of page-faulting it back in on every
 update); ``--allocator default`` measures glibc's defaults.
+
+The machine is shared: the share of CPU time stolen by other guests during the timed
+updates is printed, and the streamplot peer, timed in the same run, shows how fast the
+machine was at the time.
 
 Prints a table; the last line is one JSON object.
 """
@@ -71,15 +77,14 @@ def bench_scene(n_obstacles: int) -> Any:
     })
 
 
-def update(field: Any, seeds: np.ndarray, interpolation: str = "bilinear") -> dict[str, float]:
+def update(field: Any, seeds: np.ndarray, max_steps: int = MAX_STEPS) -> dict[str, float]:
     """One full update; returns the stage times in ms (and keeps nothing)."""
     c0 = time.process_time()
     t0 = time.perf_counter()
     grid = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     t1 = time.perf_counter()
     fg = flow_grid(field, BOUNDS, sample=grid, goal_radius=GOAL_RADIUS)
-    lines = trace_streamlines(field, seeds, BOUNDS, grid=fg, max_steps=MAX_STEPS,
-                              interpolation=interpolation)  # type: ignore[arg-type]
+    lines = trace_streamlines(field, seeds, BOUNDS, grid=fg, max_steps=max_steps)
     segments, speeds = line_segments(lines)
     t2 = time.perf_counter()
     cps = find_critical_points(field, BOUNDS, sample=grid)
@@ -146,6 +151,24 @@ def streamplot_full(field: Any, seeds: np.ndarray) -> Callable[[], None]:
     return run
 
 
+def cpu_ticks() -> list[int]:
+    """The machine's CPU time counters (Linux /proc/stat), or [] elsewhere."""
+    try:
+        with open("/proc/stat") as f:
+            return [int(x) for x in f.readline().split()[1:9]]
+    except OSError:
+        return []
+
+
+def steal_percent(before: list[int], after: list[int]) -> float:
+    """Share of CPU time the hypervisor gave to other guests between two readings (a VM
+    being starved shows up here, not in this process's CPU time)."""
+    if not before or not after:
+        return math.nan
+    d = [b - a for a, b in zip(before, after, strict=True)]
+    return 100.0 * d[7] / max(sum(d), 1)
+
+
 def median_ms(fn: Callable[[], Any], runs: int) -> float:
     times = []
     for _ in range(runs):
@@ -175,17 +198,20 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(3):  # warm-up
         update(field, seeds)
     stages: dict[str, list[float]] = {}
+    cpu_before = cpu_ticks()
     for _ in range(args.runs):
         for k, val in update(field, seeds).items():
             stages.setdefault(k, []).append(val)
+    steal = steal_percent(cpu_before, cpu_ticks())
     med = {k: statistics.median(v) for k, v in stages.items()}
     best = {k: min(v) for k, v in stages.items()}
-    near_stages: dict[str, list[float]] = {}
+    # A line of at most 200 steps in all, as matplotlib counts a line traced both ways.
+    half_stages: dict[str, list[float]] = {}
     for _ in range(args.runs):
-        for k, val in update(field, seeds, "nearest").items():
-            near_stages.setdefault(k, []).append(val)
-    near = {k: statistics.median(v) for k, v in near_stages.items()}
-    near_best = {k: min(v) for k, v in near_stages.items()}
+        for k, val in update(field, seeds, MAX_STEPS // 2).items():
+            half_stages.setdefault(k, []).append(val)
+    half = {k: statistics.median(v) for k, v in half_stages.items()}
+    half_best = {k: min(v) for k, v in half_stages.items()}
 
     grid = sample_grid(field, BOUNDS, N_GRID, N_GRID)
     lines = trace_streamlines(field, seeds, BOUNDS, grid=flow_grid(
@@ -208,9 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         ("whole update", med["update_ms"], best["update_ms"]),
         ("whole update, CPU time of this process", med["update_cpu_ms"],
          best["update_cpu_ms"]),
-        ("streamlines, interpolation='nearest' (preview mode)", near["streamlines_ms"],
-         near_best["streamlines_ms"]),
-        ("whole update with 'nearest' streamlines", near["update_ms"], near_best["update_ms"]),
+        (f"whole update, lines of <= {MAX_STEPS} steps in all ({MAX_STEPS // 2} each way)",
+         half["update_ms"], half_best["update_ms"]),
         ("matplotlib streamplot, integration only (same seeds/step)", peer_ms, math.nan),
         ("matplotlib Axes.streamplot, whole call (Agg)", full_ms, math.nan),
     ]
@@ -218,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"qh-sandbox update benchmark: {args.obstacles} obstacles, {args.runs} runs "
           f"(streamplot: {args.peer_runs}); python {platform.python_version()}, "
           f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}, "
-          f"allocator {allocator}")
+          f"allocator {allocator}, steal {steal:.1f} % during the timed updates")
     width = max(len(r[0]) for r in rows)
     print(f"  {'stage':<{width}}  {'median':>9}     {'best':>9}")
     for name, ms, low in rows:
@@ -235,11 +260,11 @@ def main(argv: list[str] | None = None) -> int:
         "streamplot_ms": round(peer_ms, 3),
         "streamplot_full_ms": round(full_ms, 3),
         "update_cpu_ms": round(med["update_cpu_ms"], 3),
-        "streamlines_nearest_ms": round(near["streamlines_ms"], 3),
-        "update_nearest_ms": round(near["update_ms"], 3),
+        "update_half_steps_each_way_ms": round(half["update_ms"], 3),
         "update_best_ms": round(best["update_ms"], 3),
         "load_average": round(load, 2),
         "allocator": allocator,
+        "steal_percent": round(steal, 1),
         "speedup": round(speedup, 2),
         "obstacles": args.obstacles,
         "seeds": len(seeds),

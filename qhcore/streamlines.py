@@ -343,58 +343,6 @@ def _run_bilinear(
     return max_steps
 
 
-def _run_nearest(
-    grid: FlowGrid, hist: NDArray[np.complex64], khist: NDArray[np.intp],
-    h15: NDArray[np.complex64], max_steps: int,
-) -> int:
-    """The AB2 loop on the nearest node of a 2x finer grid; arguments as in bilinear."""
-    c0, c1, c2, c3 = (grid.coef[:, j].reshape(grid.nrows, grid.ncols) for j in range(4))
-    fine = np.empty((2 * grid.nrows, 2 * grid.ncols), dtype=np.complex64)
-    fine[0::2, 0::2] = c0
-    fine[0::2, 1::2] = c0 + 0.5 * c1
-    fine[1::2, 0::2] = c0 + 0.5 * c2
-    fine[1::2, 1::2] = fine[0::2, 1::2] + 0.5 * c2 + 0.25 * c3
-    tab = fine.reshape(-1)
-    nl = hist.shape[1]
-    to_cell = np.complex64(1.0 - 2j * grid.ncols)
-    # Fine coordinates w = 2 z + (1 + i) / 2: floor(w) is the nearest fine node.
-    off = np.complex64(0.5 + 0.5j)
-    hist[0] = hist[0] * np.float32(2.0) + off
-    h15 = h15 * np.float32(2.0)
-    fl = np.empty(2 * nl, dtype=np.float32)
-    fl_z = fl.view(np.complex64)
-    kz = np.empty(nl, dtype=np.complex64)
-    kz_re = kz.real
-    k = np.empty(nl, dtype=np.intp)
-    v = np.empty(nl, dtype=np.complex64)
-    v_prev = np.empty(nl, dtype=np.complex64)
-    t = np.empty(nl, dtype=np.complex64)
-    third = np.float32(1.0 / 3.0)
-    alive = np.ones(nl, dtype=bool)
-    done = max_steps
-    for it in range(max_steps):
-        w = hist[it]
-        np.floor(w.view(np.float32), out=fl)
-        np.multiply(fl_z, to_cell, out=kz)
-        np.copyto(k, kz_re, casting="unsafe")
-        np.multiply(tab.take(k, mode="clip"), h15, out=v)
-        w_next = np.add(w, v, out=hist[it + 1])
-        np.multiply(v_prev if it else v, third, out=t)
-        w_next -= t
-        v, v_prev = v_prev, v
-        if it % 32 == 31:
-            block = (hist[it - 31: it + 1] - off) * np.float32(0.5)
-            alive &= grid.ok.take(_cells(grid, block), mode="clip").all(axis=0)
-            if not alive.any():
-                done = it + 1
-                break
-    body = hist[: done + 1]
-    body -= off
-    body *= np.float32(0.5)
-    khist[:done] = _cells(grid, body[:done])
-    return done
-
-
 def trace_streamlines(
     field: CompiledField,
     seeds: ArrayLike,
@@ -408,7 +356,6 @@ def trace_streamlines(
     resolution: int = 200,
     goal_radius: float = 0.0,
     min_speed: float = 0.0,
-    interpolation: Literal["bilinear", "nearest"] = "bilinear",
 ) -> Streamlines:
     """Trace streamlines from ``seeds`` (n, 2) units through the field over ``bounds``.
 
@@ -416,12 +363,6 @@ def trace_streamlines(
     :func:`flow_grid` (else one is built from ``sample`` or at ``resolution``; see
     :func:`flow_grid` for ``goal_radius`` and ``min_speed``). ``direction="both"`` gives 2n
     lines (downstream then upstream), otherwise n.
-
-    ``interpolation="bilinear"`` (default) interpolates the direction inside each cell
-    (second order). ``"nearest"`` takes the direction at the nearest node of a grid twice
-    as fine (the bilinear values at half-cell spacing, built once per call): fewer
-    operations per step, first order (lines typically within 0.1-0.3 cell of the
-    bilinear ones; exact for a uniform flow). Stop rules are the same.
     """
     s = np.asarray(seeds, dtype=np.float64).reshape(-1, 2)
     if grid is None:
@@ -439,8 +380,6 @@ def trace_streamlines(
         raise ValueError(f"step must be positive and finite, got {step}")
     if grid.pad < 2 * h / min(grid.dx, grid.dy) + 1:
         raise ValueError(f"step {h} is too long for the grid's padding of {grid.pad} cells")
-    if interpolation not in ("bilinear", "nearest"):
-        raise ValueError(f"interpolation must be 'bilinear' or 'nearest', got {interpolation!r}")
     n = s.shape[0]
     dirs = {"both": (1, -1), "forward": (1,), "backward": (-1,)}[direction]
     nl = n * len(dirs)
@@ -452,8 +391,7 @@ def trace_streamlines(
     hist[0] = px + 1j * py
     khist = np.empty((max_steps + 1, nl), dtype=np.intp)
     h15 = (1.5 * h * sign).astype(np.complex64)
-    run = _run_nearest if interpolation == "nearest" else _run_bilinear
-    done = run(grid, hist, khist, h15, max_steps)
+    done = _run_bilinear(grid, hist, khist, h15, max_steps)
     nt = done + 1
     khist[done] = _cells(grid, hist[done])
     zh, kh = hist[:nt], khist[:nt]

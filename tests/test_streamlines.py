@@ -38,14 +38,11 @@ def line(lines: Any, i: int) -> np.ndarray:
     return lines.points[i, : lines.lengths[i]].astype(np.float64)
 
 
-@pytest.mark.parametrize("interpolation", ["bilinear", "nearest"])
 @pytest.mark.parametrize("angle", [0.0, 30.0, 135.0, -100.0])
-def test_uniform_flow_gives_straight_lines_along_the_flow(angle: float,
-                                                         interpolation: str) -> None:
+def test_uniform_flow_gives_straight_lines_along_the_flow(angle: float) -> None:
     f = make(u=2.0, angle=angle)
     h = 0.01
-    lines = trace_streamlines(f, [[0.05, -0.1]], B, step=h,
-                              interpolation=interpolation)  # type: ignore[arg-type]
+    lines = trace_streamlines(f, [[0.05, -0.1]], B, step=h)
     fwd, back = line(lines, 0), line(lines, 1)
     d = np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))])
     for pts, sign in ((fwd, 1.0), (back, -1.0)):
@@ -63,17 +60,15 @@ def test_uniform_flow_gives_straight_lines_along_the_flow(angle: float,
     np.testing.assert_allclose(lines.speed[0, : lines.lengths[0]], 2.0, rtol=1e-5)
 
 
-@pytest.mark.parametrize(("interpolation", "tol"), [("bilinear", 2e-3), ("nearest", 5e-3)])
-def test_vortex_streamlines_are_circles(interpolation: str, tol: float) -> None:
+def test_vortex_streamlines_are_circles() -> None:
     f = make([{"position": [0, 0], "q": 0.0, "circulation": 1.0, "radius": 0.02}], k_t=1.0)
     r0 = 0.6
     lines = trace_streamlines(f, [[r0, 0.0]], B, step=0.005, max_steps=760,
-                              direction="forward",
-                              interpolation=interpolation)  # type: ignore[arg-type]
+                              direction="forward")
     pts = line(lines, 0)
     assert len(pts) == 761  # a full turn (2 pi 0.6 = 3.77) and never stopped
     r = np.hypot(pts[:, 0], pts[:, 1])
-    assert np.abs(r - r0).max() < tol  # tol: 0.2 (bilinear) or 0.5 (nearest) of a cell
+    assert np.abs(r - r0).max() < 2e-3  # 0.2 of a cell
     ang = np.unwrap(np.arctan2(pts[:, 1], pts[:, 0]))
     assert np.all(np.diff(ang) > 0)  # counter-clockwise for c = +1
     assert STOP_REASONS[lines.reason[0]] == "max_steps"
@@ -91,14 +86,12 @@ def test_lines_stop_at_obstacles() -> None:
     assert STOP_REASONS[lines.reason[1]] == "bounds"  # the line above misses the body
 
 
-@pytest.mark.parametrize("interpolation", ["bilinear", "nearest"])
-def test_lines_stop_at_the_goal(interpolation: str) -> None:
+def test_lines_stop_at_the_goal() -> None:
     goal = {"position": [0.2, 0.3], "model": "quasi-harmonic", "k": 4.0, "radius": 0.05}
     f = make(goal=goal)
     seeds = [[-0.8, -0.8], [0.9, 0.1], [-0.5, 0.9]]
     lines = trace_streamlines(f, seeds, B, step=0.01, direction="forward", goal_radius=0.05,
-                              max_steps=400,
-                              interpolation=interpolation)  # type: ignore[arg-type]
+                              max_steps=400)
     for i in range(3):
         assert STOP_REASONS[lines.reason[i]] == "goal"
         end = line(lines, i)[-1]
@@ -215,17 +208,3 @@ def test_any_display_grid_resolution_with_a_long_step(n: int) -> None:
     lines = trace_streamlines(f, [[0.0, 0.0]], B, step=0.03, sample=g)
     assert lines.lengths.tolist() == [34, 34]  # 0 -> 0.99 and 0 -> -0.99 in steps of 0.03
     np.testing.assert_allclose(lines.points[0, 33], [0.0, 0.99], atol=1e-5)
-
-
-def test_nearest_follows_bilinear_closely() -> None:
-    f = make([{"position": [0.1, 0.2], "q": 0.3, "circulation": 1.0, "radius": 0.05},
-              {"position": [-0.4, -0.3], "q": 0.2, "circulation": -1.0, "radius": 0.05}],
-             u=0.5, k_t=0.5)
-    seeds = even_seeds(B, 40, field=f)
-    a = trace_streamlines(f, seeds, B, max_steps=60)
-    b = trace_streamlines(f, seeds, B, max_steps=60, interpolation="nearest")
-    both = a.valid & b.valid
-    d = np.hypot(*(a.points[both] - b.points[both]).T)
-    assert np.median(d) < 0.2 * CELL and np.percentile(d, 75) < 0.5 * CELL
-    with pytest.raises(ValueError, match="interpolation"):
-        trace_streamlines(f, seeds, B, interpolation="cubic")  # type: ignore[arg-type]
