@@ -46,14 +46,26 @@ _VIRIDIS = np.array(
 _OBSTACLE_RGB = np.array([40, 40, 40], dtype=np.uint8)
 
 
+def _viridis_lut(n: int = 1024) -> NDArray[np.uint8]:
+    """(n, 3) uint8: the 9 stops linearly interpolated at n evenly spaced t."""
+    x = np.linspace(0.0, len(_VIRIDIS) - 1, n)
+    rgb = np.stack([np.interp(x, np.arange(len(_VIRIDIS)), _VIRIDIS[:, c]) for c in range(3)],
+                   axis=-1)
+    lut = rgb.astype(np.uint8)
+    lut.flags.writeable = False
+    return lut
+
+
+_VIRIDIS_LUT = _viridis_lut()
+
+
 def colormap(t: NDArray[np.floating]) -> NDArray[np.uint8]:
-    """viridis RGB (..., 3) uint8 of t in [0, 1] (clipped)."""
-    x = np.clip(np.nan_to_num(np.asarray(t, dtype=np.float32), nan=0.0), 0.0, 1.0)
-    x = x * (len(_VIRIDIS) - 1)
-    i = np.minimum(x.astype(np.int32), len(_VIRIDIS) - 2)
-    f = (x - i)[..., None]
-    rgb = _VIRIDIS[i] * (1 - f) + _VIRIDIS[i + 1] * f
-    return rgb.astype(np.uint8)
+    """viridis RGB (..., 3) uint8 of t in [0, 1] (clipped; NaN is 0), from a 1024-entry
+    table (one gather instead of per-vertex interpolation)."""
+    x = np.asarray(t, dtype=np.float32) * np.float32(len(_VIRIDIS_LUT) - 1)
+    np.clip(x, 0.0, len(_VIRIDIS_LUT) - 1, out=x)
+    idx = np.nan_to_num(x, nan=0.0).astype(np.intp)
+    return _VIRIDIS_LUT.take(idx, axis=0)
 
 
 def grid_shape(bounds: Bounds, n_vertices: int) -> tuple[int, int]:
@@ -163,12 +175,13 @@ def build_surface(
     vals = g.potential if mode == "phi" else np.log10(np.maximum(g.speed, 1e-12))
     finite = np.isfinite(vals) & ~g.inside
     ref = vals[finite] if finite.any() else np.zeros(1, dtype=np.float32)
-    lo, hi = (float(v) for v in np.percentile(ref, clip_percentiles))
+    # One selection pass gives the clip limits (the first and last) and the colour quantiles.
+    qs = np.percentile(ref, np.linspace(clip_percentiles[0], clip_percentiles[1], 17))
+    lo, hi = float(qs[0]), float(qs[-1])
     if hi - lo < 1e-9:
         hi = lo + 1.0
     (x0, y0), (x1, y1) = bounds
     extent = max(x1 - x0, y1 - y0)
-    qs = np.percentile(ref, np.linspace(clip_percentiles[0], clip_percentiles[1], 17))
     qs = np.maximum.accumulate(qs + np.arange(len(qs)) * 1e-12 * max(abs(hi - lo), 1e-12))
     hm = HeightMap(mode=mode, lo=lo, hi=hi, z_extent=0.25 * extent, height_scale=height_scale,
                    quantiles=tuple(float(v) for v in qs))
