@@ -393,21 +393,58 @@ def _n_targets(scene: Scene) -> int:
         getattr(scene, t) is not None for t in ("goal", "human", "robot"))
 
 
+OVERVIEW_ELEVATION_DEG = 67.0
+"""The overview looks at the scene from the -y side, this far above the horizon."""
+OVERVIEW_FILL = 0.8
+"""Share of the view's limiting side the scene's box takes in the overview."""
+
+
 def overview_pose(
-    scene: Scene,
+    scene: Scene, fov_rad: float = math.radians(75.0), aspect: float = 1.0,
 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """``(position, look_at)`` of the overview camera, world units: from the -y side at
-    about 68 degrees elevation, so the layout reads like the paper's plan view and the
-    surface's relief still shows."""
+    :data:`OVERVIEW_ELEVATION_DEG`, so the layout reads like the paper's plan view and the
+    surface's relief still shows, at the distance where the scene's box (the bounds,
+    surface heights up to a quarter of the extent) reaches :data:`OVERVIEW_FILL` of the
+    view's half-size on its tightest side (vertical field of view ``fov_rad``, width /
+    height ``aspect``), found by bisection on the pinhole projection of its corners."""
     (x0, y0), (x1, y1) = scene.bounds
-    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-    ext = scene.extent
-    return (cx, cy - 0.55 * ext, 1.35 * ext), (cx, cy, 0.05 * ext)
+    relief = 0.25 * scene.extent
+    look_at = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * relief])
+    el = math.radians(OVERVIEW_ELEVATION_DEG)
+    back = np.array([0.0, -math.cos(el), math.sin(el)])  # from look_at towards the camera
+    right = np.array([1.0, 0.0, 0.0])
+    up = np.cross(right, -back)
+    corners = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (0.0, relief)])
+    rel = corners - look_at
+    t = math.tan(0.5 * fov_rad)
+    a = max(aspect, 1e-3)
+
+    def reach(dist: float) -> float:
+        depth = dist - rel @ back  # along the line of sight, from the camera
+        if depth.min() <= 0:
+            return math.inf
+        return float(max(np.abs(rel @ right / (depth * t * a)).max(),
+                         np.abs(rel @ up / (depth * t)).max()))
+
+    lo, hi = 0.0, 1.0
+    while reach(hi) > OVERVIEW_FILL:
+        lo, hi = hi, 2.0 * hi * max(scene.extent, 1.0)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if reach(mid) > OVERVIEW_FILL else (lo, mid)
+    position = look_at + hi * back
+    return ((float(position[0]), float(position[1]), float(position[2])),
+            (float(look_at[0]), float(look_at[1]), float(look_at[2])))
 
 
 def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
-    """Fly a client's camera to :func:`overview_pose`."""
-    position, look_at = overview_pose(scene)
+    """Fly a client's camera to :func:`overview_pose`, framed for its field of view and
+    aspect once the client has reported them (viser's defaults before)."""
+    if cam.update_timestamp:
+        position, look_at = overview_pose(scene, cam.fov, cam.aspect)
+    else:
+        position, look_at = overview_pose(scene)
     cam.up_direction = (0.0, 0.0, 1.0)
     # position first: setting it keeps the orientation and drags look_at along
     cam.position = position

@@ -23,8 +23,8 @@ The point that triggers the stop is not part of the line, so lines never enter b
 leave the bounds (to within the cell size). Both directions from each seed are traced by
 default: lines ``0..n-1`` go downstream (along v), lines ``n..2n-1`` upstream.
 
-Cost: 13 numpy calls per step on buffers of one entry per line, allocated once, whatever
-the number of obstacles (200 seeds, both directions, 200 steps: about 4 ms), plus one pass
+Cost: 15 numpy calls per step on buffers of one entry per line, allocated once, whatever
+the number of obstacles (200 seeds, both directions, 200 steps: 3-5 ms), plus one pass
 over the grid to build the :class:`FlowGrid` (reuse it when only the seeds change).
 
 >>> from qhcore.scene import parse_scene
@@ -297,7 +297,7 @@ def _run_bilinear(
     ``khist`` with the cell of each row but the last; returns the steps run."""
     # One Adams-Bashforth-2 step per pass, v = 1.5 h u: z' = z + v - v_prev / 3 (at the
     # first step v_prev = v: Euler). Lines are not frozen when they stop: where each one
-    # stopped is read afterwards from the cells, which keeps the loop to 13 array
+    # stopped is read afterwards from the cells, which keeps the loop to 15 array
     # operations, on buffers allocated once (every view below is made outside the loop).
     nl = hist.shape[1]
     tab = grid.coef

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 
+import numpy as np
 import pytest
 
 from app.gui import _set_field, _set_section
 from app.interaction import move_target, target_position, targets
+from app.loop import overview_pose
 from app.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
 
@@ -84,6 +87,36 @@ def test_a_repeating_draw_error_is_logged_once_and_retried_slower(
     gaps = [b - a for a, b in itertools.pairwise(calls)]
     assert 3 <= len(calls) <= 6  # 0.2, 0.4, 0.8, 1.6 s apart instead of 12 retries
     assert gaps[0] >= ERROR_RETRY_S[0] and gaps[-1] > 2 * gaps[0]
+
+
+def _project(position: tuple[float, ...], look_at: tuple[float, ...], fov: float,
+             aspect: float, pts: np.ndarray) -> np.ndarray:
+    """Pinhole projection to normalised view coordinates: |x|, |y| <= 1 is on screen."""
+    eye, target = np.asarray(position), np.asarray(look_at)
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    rel = pts - eye
+    depth = rel @ fwd
+    t = math.tan(fov / 2)
+    return np.stack(((rel @ right) / (depth * t * aspect), (rel @ up) / (depth * t)), axis=-1)
+
+
+@pytest.mark.parametrize("aspect", [0.8, 1.0, 1.6, 2.4])
+@pytest.mark.parametrize("key", ["fig4_holonomic_go_round", "fig6_car_follows_human",
+                                 "rankine_oval"])
+def test_overview_frames_the_whole_scene(key: str, aspect: float) -> None:
+    scene = resolve_scene(key)
+    fov = math.radians(75.0)
+    position, look_at = overview_pose(scene, fov, aspect)
+    (x0, y0), (x1, y1) = scene.bounds
+    box = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1)
+                    for z in (0.0, 0.25 * scene.extent)])
+    uv = _project(position, look_at, fov, aspect, box)
+    assert np.abs(uv).max() <= 0.98  # all of it on screen
+    # and not lost in the middle: it spans most of the limiting side
+    assert max(np.ptp(uv[:, 0]), np.ptp(uv[:, 1])) / 2 > 0.7
 
 
 def test_targets_cover_every_draggable() -> None:
