@@ -300,7 +300,9 @@ def _run_bilinear(
     # stopped is read afterwards from the cells, which keeps the loop to 15 array
     # operations, on buffers allocated once (every view below is made outside the loop).
     nl = hist.shape[1]
-    tab = grid.coef
+    take = grid.coef.take
+    floor, mul, add, sub = np.floor, np.multiply, np.add, np.subtract
+    hist_f = hist.view(np.float32)  # (S + 1, 2 L): x, y interleaved
     fl = np.empty(2 * nl, dtype=np.float32)
     fl_z = fl.view(np.complex64)
     kz = np.empty(nl, dtype=np.complex64)
@@ -308,33 +310,34 @@ def _run_bilinear(
     frac = np.zeros(2 * nl, dtype=np.complex64)
     frac_re = frac.real
     fx, fy = frac[0::2], frac[1::2]
-    to_cell = np.complex64(1.0 - 1j * grid.ncols)  # Re((x + i y)(1 - i n)) = x + n y
+    # Constants as arrays: a ufunc converts a scalar operand anew on every call.
+    to_cell = np.full(nl, 1.0 - 1j * grid.ncols, dtype=np.complex64)  # Re(z (1 - i n)) = x + n y
+    third = np.full(nl, 1.0 / 3.0, dtype=np.complex64)
     u = np.empty(nl, dtype=np.complex64)
     t = np.empty(nl, dtype=np.complex64)
     v = np.empty(nl, dtype=np.complex64)
     v_prev = np.empty(nl, dtype=np.complex64)
-    third = np.float32(1.0 / 3.0)
     alive = np.ones(nl, dtype=bool)
     ok = grid.ok
     for it in range(max_steps):
         z = hist[it]
-        zz = z.view(np.float32)
-        np.floor(zz, out=fl)
+        zz = hist_f[it]
+        floor(zz, fl)
         k = khist[it]
-        np.multiply(fl_z, to_cell, out=kz)
-        np.copyto(k, kz_re, casting="unsafe")
-        np.subtract(zz, fl, out=frac_re)
-        c = tab.take(k, axis=0, mode="clip")
-        np.multiply(c[:, 3], fy, out=u)
-        u += c[:, 1]
-        u *= fx
-        u += c[:, 0]
-        np.multiply(c[:, 2], fy, out=t)
-        u += t
-        np.multiply(u, h15, out=v)
-        z_next = np.add(z, v, out=hist[it + 1])
-        np.multiply(v_prev if it else v, third, out=t)
-        z_next -= t
+        mul(fl_z, to_cell, kz)
+        k[...] = kz_re
+        sub(zz, fl, frac_re)
+        c = take(k, 0, None, "clip")
+        mul(c[:, 3], fy, u)
+        add(u, c[:, 1], u)
+        mul(u, fx, u)
+        add(u, c[:, 0], u)
+        mul(c[:, 2], fy, t)
+        add(u, t, u)
+        mul(u, h15, v)
+        z_next = add(z, v, hist[it + 1])
+        mul(v_prev if it else v, third, t)
+        sub(z_next, t, z_next)
         v, v_prev = v_prev, v
         if it % 32 == 31:
             alive &= ok.take(khist[it - 31: it + 1], mode="clip").all(axis=0)
