@@ -470,7 +470,8 @@ def find_critical_points(
             keep &= best < _STALL_RATIO * best_before
         if known.size:
             # Seeds that reached an already found point converge to it: drop them.
-            keep &= np.abs(base[:, None] - known[None, :]).min(axis=1) > 1e-4 * extent
+            landing = base + step  # where the next pass goes
+            keep &= np.abs(landing[:, None] - known[None, :]).min(axis=1) > 1e-4 * extent
         if it % 4 == 3:
             # Seeds that have met another seed follow the same path: keep one of each.
             q = np.round(base / (1e-6 * extent))
