@@ -356,12 +356,12 @@ def classify_many(
     eig = np.empty((j.shape[0], 2), dtype=np.complex128)
     eig[:, 0] = np.where(real, 0.5 * (tr - root), 0.5 * tr + 0.5j * root)
     eig[:, 1] = np.where(real, 0.5 * (tr + root), 0.5 * tr - 0.5j * root)
-    side = np.where(tr < 0, "stable", "unstable")
-    kinds = np.where(real, np.char.add(side, " node"), np.char.add(side, " focus"))
-    kinds = np.where(np.abs(tr) <= rtol * np.sqrt(n2), "center", kinds)
-    kinds = np.where(det < 0, "saddle", kinds)
-    kinds = np.where((n2 == 0) | (np.abs(det) <= rtol * n2), "degenerate", kinds)
-    return [str(k) for k in kinds], eig
+    # Codes into KINDS, later rules overriding earlier ones.
+    code = np.where(real, np.where(tr < 0, 1, 2), np.where(tr < 0, 3, 4))
+    code = np.where(np.abs(tr) <= rtol * np.sqrt(n2), 5, code)
+    code = np.where(det < 0, 0, code)
+    code = np.where((n2 == 0) | (np.abs(det) <= rtol * n2), 6, code)
+    return [KINDS[c] for c in code.tolist()], eig
 
 
 def classify(jac: ArrayLike, rtol: float = 1e-6) -> tuple[str, NDArray[np.complex128]]:

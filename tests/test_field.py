@@ -146,6 +146,18 @@ def test_inside_obstacles_circle_square_margin() -> None:
                                                                     False]
 
 
+def test_inside_obstacles_small_and_large_batches_agree() -> None:
+    # Few points take one broadcast pass, many the per-obstacle loop: same answers.
+    f = make([{"position": [0.0, 0.0], "radius": 0.3},
+              {"position": [0.5, 0.5], "radius": 0.2, "shape": "square"},
+              {"position": [-0.6, 0.4], "radius": 0.25}])
+    pts = np.random.default_rng(3).uniform(-1, 1, (20000, 2))
+    whole = inside_obstacles(f, pts)
+    parts = np.concatenate([inside_obstacles(f, c) for c in np.array_split(pts, 400)])
+    assert 0.1 < whole.mean() < 0.5
+    np.testing.assert_array_equal(whole, parts)
+
+
 # ----------------------------------------------------------------------------- properties
 
 coord = st.floats(-1.5, 1.5, allow_nan=False)
