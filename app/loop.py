@@ -427,9 +427,9 @@ def overview_pose(
         return float(max(np.abs(rel @ right / (depth * t * a)).max(),
                          np.abs(rel @ up / (depth * t)).max()))
 
-    lo, hi = 0.0, 1.0
+    lo, hi = 0.0, scene.extent
     while reach(hi) > OVERVIEW_FILL:
-        lo, hi = hi, 2.0 * hi * max(scene.extent, 1.0)
+        lo, hi = hi, 2.0 * hi
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if reach(mid) > OVERVIEW_FILL else (lo, mid)

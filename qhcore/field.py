@@ -426,12 +426,10 @@ def inside_obstacles(field: CompiledField, p: ArrayLike, margin: float = 0.0) ->
     dtype = pts.dtype
     shape = pts.shape[:-1]
     flat = pts.reshape(-1, 2)
-    if flat.shape[0] * field.n_obstacles <= _BROADCAST_MAX and margin == 0.0:
+    if flat.shape[0] * field.n_obstacles <= _BROADCAST_MAX:
         # A few points (robots, critical points): one broadcast pass over (P, N).
-        d = np.abs(flat[:, None, :] - field.centres.astype(dtype))
-        rad = field.radii.astype(dtype)
-        within = np.where(field.square, d.max(axis=-1) < rad, (d * d).sum(axis=-1) < rad * rad)
-        return within.any(axis=-1).reshape(shape)
+        dist = surface_distance(field.centres, field.radii, field.square, flat)
+        return np.asarray((dist < margin).any(axis=-1)).reshape(shape)
     x, y = flat[:, 0], flat[:, 1]
     inside = np.zeros(x.shape, dtype=bool)
     ax = np.empty_like(x)

@@ -468,15 +468,14 @@ def line_segments(
     zi = np.empty(m, dtype=np.complex64)
     ki = np.empty(m, dtype=np.intp)
     for end in (0, 1):
-        rows = zf[end * nl:] if end else zf
-        np.take(rows, first, out=zi)
+        np.take(zf[end * nl:], first, out=zi)  # end 1: the same index one history row on
         # One 1-D pass per coordinate, straight into the output (an (M, 2) pass would
         # loop over pairs).
         for axis, part, scale, origin in ((0, zi.real, g.dx, g.x0), (1, zi.imag, g.dy, g.y0)):
             out = seg[:, end, axis]
             np.multiply(part, np.float32(scale), out=out)
             out += np.float32(origin)
-        np.take(kf[end * nl:] if end else kf, first, out=ki)
+        np.take(kf[end * nl:], first, out=ki)
         np.take(g.cell_speed, ki, mode="clip", out=sp[:, end])
     if z is not None:
         seg[:, :, 2] = z
