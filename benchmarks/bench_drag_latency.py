@@ -27,8 +27,8 @@ import viser
 import zstandard
 from websockets.sync.client import connect
 
-from app.allocator import keep_freed_memory
-from app.server import SandboxServer
+from app.sandbox.allocator import keep_freed_memory
+from app.sandbox.server import SandboxServer
 
 OBSTACLE = "/drag/obstacle_1"
 SURFACE = "/field/surface"

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from app.allocator import keep_freed_memory
+from app.sandbox.allocator import keep_freed_memory
 from qhcore.critical import find_critical_points
 from qhcore.field import compile_field, sample_grid
 from qhcore.scene import parse_scene

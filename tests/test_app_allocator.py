@@ -14,7 +14,7 @@ import pytest
 _CYCLES = """
 import json, resource, sys
 import numpy as np
-from app.allocator import keep_freed_memory
+from app.sandbox.allocator import keep_freed_memory
 took = keep_freed_memory() if sys.argv[1] == "tuned" else None
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -47,7 +47,7 @@ def test_freed_update_memory_is_reused() -> None:
 
 
 def test_other_platforms_are_left_alone(monkeypatch: pytest.MonkeyPatch) -> None:
-    from app import allocator
+    from app.sandbox import allocator
 
     monkeypatch.setattr(allocator.sys, "platform", "darwin")
     assert allocator.keep_freed_memory() is False

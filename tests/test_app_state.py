@@ -9,10 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from app.gui import _set_field, _set_section
-from app.interaction import move_target, target_position, targets
-from app.loop import overview_pose
-from app.state import SandboxState
+from app.sandbox.gui import _set_field, _set_section
+from app.sandbox.interaction import move_target, target_position, targets
+from app.sandbox.loop import overview_pose
+from app.sandbox.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
 
 
@@ -66,7 +66,7 @@ def test_editing_an_obstacle_another_tab_removed() -> None:
 
 def test_a_repeating_draw_error_is_logged_once_and_retried_slower(
         capsys: pytest.CaptureFixture[str]) -> None:
-    from app.loop import ERROR_RETRY_S, SandboxLoop
+    from app.sandbox.loop import ERROR_RETRY_S, SandboxLoop
 
     st = _state()
     calls: list[float] = []
@@ -142,7 +142,7 @@ def test_sim_controls() -> None:
 @pytest.mark.parametrize("path", list_static_scenes(), ids=lambda p: p.stem)
 def test_every_static_scene_draws_and_runs(path) -> None:  # type: ignore[no-untyped-def]
     """A shared sandbox (no browser) computes, draws and steps every shipped scene."""
-    from app.server import SandboxServer
+    from app.sandbox.server import SandboxServer
 
     srv = SandboxServer(load_scene(path), port=0, shared=True)
     try:
@@ -176,7 +176,7 @@ def test_car_stands_on_the_surface_not_in_it() -> None:
     axle), so its rear wheels sank into the surface; it stands on its highest wheel now."""
     import numpy as np
 
-    from app.server import SandboxServer
+    from app.sandbox.server import SandboxServer
 
     srv = SandboxServer(resolve_scene("fig6_car_follows_human"), port=0, shared=True)
     try:

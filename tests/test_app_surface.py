@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 
-from app.surface import (
+from app.sandbox.surface import (
     build_surface,
     colormap,
     encode_glb,
@@ -76,7 +76,7 @@ def test_fig3_close_up_resolves_the_saddle() -> None:
     smallest speed of the fine grid lies off the axis, on the saddle's side."""
     scene = resolve_scene("fig3_two_obstacles_kt1")
     f = compile_field(scene)
-    from app.analysis import critical_points
+    from app.sandbox.analysis import critical_points
 
     saddle = min(critical_points(f, scene.bounds), key=lambda c: abs(c.position[0]))
     assert saddle.kind == "saddle" and 0.001 < abs(saddle.position[0]) < 0.004

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import CliRunner
 
 from app.main import main
 from qhcore.critical import KINDS
@@ -18,13 +16,6 @@ from qhcore.scene import list_static_scenes, load_scene
 
 MY_SCENES = ["fig1_two_obstacles_kt0", "fig3_two_obstacles_kt1", "rankine_half_body",
              "rankine_oval", "cylinder_circulation"]
-
-
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    exe = shutil.which("qh-sandbox")
-    cmd = [exe] if exe else [sys.executable, "-m", "app.main"]
-    return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=120,
-                          check=False)
 
 
 def analyze_json(capsys: pytest.CaptureFixture[str], *args: str) -> dict[str, Any]:
@@ -35,7 +26,7 @@ def analyze_json(capsys: pytest.CaptureFixture[str], *args: str) -> dict[str, An
     return doc
 
 
-def test_subprocess_json_fig1() -> None:
+def test_subprocess_json_fig1(cli: CliRunner) -> None:
     res = cli("analyze", "fig1_two_obstacles_kt0", "--json")
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
@@ -82,7 +73,7 @@ def test_table_output(capsys: pytest.CaptureFixture[str]) -> None:
         json.loads(out)
 
 
-def test_table_subprocess_marks_points_inside_bodies() -> None:
+def test_table_subprocess_marks_points_inside_bodies(cli: CliRunner) -> None:
     res = cli("analyze", "cylinder_circulation")
     assert res.returncode == 0, res.stderr
     assert "inside an obstacle body" in res.stdout
@@ -93,7 +84,7 @@ def test_table_subprocess_marks_points_inside_bodies() -> None:
     ["analyze", "/nonexistent/dir/scene.toml"],
     ["analyze", "fig1_two_obstacles_kt0", "--k-t", "nan"],
 ])
-def test_bad_arguments_exit_2_with_one_line(args: list[str]) -> None:
+def test_bad_arguments_exit_2_with_one_line(args: list[str], cli: CliRunner) -> None:
     res = cli(*args)
     assert res.returncode == 2
     assert res.stdout == ""

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
-import subprocess
-import sys
 import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import CliRunner
 
-from app import cli_sim
+from app.cli import simulate as cli_sim
 from app.main import main
 from qhcore import sim
 
@@ -21,21 +19,9 @@ CONTRACT_KEYS = {"outcome", "time", "final_position", "final_speed", "min_cleara
                  "collisions", "human"}
 
 
-def _cli() -> list[str]:
-    beside = Path(sys.executable).parent / "qh-sandbox"
-    if beside.exists():
-        return [str(beside)]
-    exe = shutil.which("qh-sandbox")
-    return [exe] if exe else [sys.executable, "-m", "app.main"]
-
-
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*_cli(), *args], capture_output=True, text=True, timeout=120)
-
-
-def test_simulate_console_script_trapped_scene(tmp_path: Path) -> None:
+def test_simulate_console_script_trapped_scene(tmp_path: Path, cli: CliRunner) -> None:
     out_csv = tmp_path / "run.csv"
-    proc = _run("simulate", "fig4_holonomic_trapped_kt0", "--json", "--csv", str(out_csv),
+    proc = cli("simulate", "fig4_holonomic_trapped_kt0", "--json", "--csv", str(out_csv),
                 "--duration", "20")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
@@ -73,9 +59,9 @@ def test_simulate_human_scene_reports_the_human(tmp_path: Path,
     assert rows[1][6] != "" and float(rows[1][6]) == pytest.approx(-12.0)
 
 
-def test_basin_json_and_png(tmp_path: Path) -> None:
+def test_basin_json_and_png(tmp_path: Path, cli: CliRunner) -> None:
     png = tmp_path / "basin.png"
-    proc = _run("basin", "fig4_holonomic_trapped_kt0", "--resolution", "5", "--duration",
+    proc = cli("basin", "fig4_holonomic_trapped_kt0", "--resolution", "5", "--duration",
                 "20", "--dt", "0.02", "--json", "--png", str(png))
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
@@ -129,11 +115,11 @@ def test_progress_bar_on_stderr() -> None:
     assert text.count("\r") == 3 and text.endswith("100%\n")
 
 
-def test_errors_are_one_line_naming_the_key(tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
+def test_errors_are_one_line_naming_the_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], cli: CliRunner) -> None:
     bare = tmp_path / "no_robot.toml"
     bare.write_text('name = "x"\ndescription = "d"\nbounds = [[0, 0], [1, 1]]\n')
-    proc = _run("simulate", str(bare), "--json")
+    proc = cli("simulate", str(bare), "--json")
     assert proc.returncode == 2 and proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and "robot" in proc.stderr
     cases = [

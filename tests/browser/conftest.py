@@ -48,7 +48,7 @@ def browser() -> Iterator[Any]:
 @pytest.fixture(scope="module")
 def make_server() -> Iterator[Callable[..., Any]]:
     """Start sandbox servers on free ports (127.0.0.1); all stopped at teardown."""
-    from app.server import SandboxServer
+    from app.sandbox.server import SandboxServer
 
     servers: list[SandboxServer] = []
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import viser
 
-from app.state import SandboxState
+from app.sandbox.state import SandboxState
 from qhcore.scene import Scene
 
 

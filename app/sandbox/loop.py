@@ -20,19 +20,25 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
-from app import draw
-from app.analysis import CriticalPoint, critical_points, streamline_segments
-from app.gui import (
+from app.sandbox import draw
+from app.sandbox.analysis import CriticalPoint, critical_points, streamline_segments
+from app.sandbox.gui import (
     GuiHandles,
     legend_html,
     sync_gui,
     sync_obstacle_editor,
     sync_view,
 )
-from app.interaction import Gizmos, build_gizmos, place_gizmos
-from app.simulation import OUTCOME_TEXT, Pose, SimRunner
-from app.state import SandboxState, Snapshot
-from app.surface import HeightMap, SurfaceMesh, build_surface, grid_shape, local_surface
+from app.sandbox.interaction import Gizmos, build_gizmos, place_gizmos
+from app.sandbox.simulation import OUTCOME_TEXT, Pose, SimRunner
+from app.sandbox.state import SandboxState, Snapshot
+from app.sandbox.surface import (
+    HeightMap,
+    SurfaceMesh,
+    build_surface,
+    grid_shape,
+    local_surface,
+)
 from qhcore.field import CompiledField, compile_field, sample_grid, singular_points
 from qhcore.scene import Robot, Scene
 

@@ -15,9 +15,9 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
-from app.analysis import CriticalPoint
-from app.simulation import Pose
-from app.surface import HeightMap, SurfaceMesh, colormap, surface_glb
+from app.sandbox.analysis import CriticalPoint
+from app.sandbox.simulation import Pose
+from app.sandbox.surface import HeightMap, SurfaceMesh, colormap, surface_glb
 from qhcore.field import CompiledField
 from qhcore.scene import Robot, Scene
 

@@ -15,11 +15,10 @@ from pathlib import Path
 
 import viser
 
-from app.allocator import keep_freed_memory
-from app.gui import GuiHandles, build_gui, connect
-from app.loop import DrawTarget, SandboxLoop, overview_pose, set_overview_camera
-from app.main import UsageError
-from app.state import SandboxState
+from app.sandbox.allocator import keep_freed_memory
+from app.sandbox.gui import GuiHandles, build_gui, connect
+from app.sandbox.loop import DrawTarget, SandboxLoop, overview_pose, set_overview_camera
+from app.sandbox.state import SandboxState
 from qhcore.scene import Scene, SceneError, resolve_scene
 
 
@@ -43,7 +42,7 @@ def _check_port(host: str, port: int) -> None:
         try:
             s.bind((host, port))
         except OSError as err:
-            raise UsageError(
+            raise ServeError(
                 f"cannot listen on {host}:{port}: {err.strerror or err} "
                 f"(is another server running? try --port {port + 1})") from None
 
@@ -51,6 +50,10 @@ def _check_port(host: str, port: int) -> None:
 def _scene_key(scene_arg: str) -> str:
     path = Path(scene_arg)
     return path.stem if path.suffix in (".toml", ".json") else scene_arg
+
+
+class ServeError(Exception):
+    """The server cannot start: a bad scene, a busy port (one line, for the CLI)."""
 
 
 class SandboxServer:
@@ -64,14 +67,14 @@ class SandboxServer:
             try:
                 self.scene = resolve_scene(scene)
             except SceneError as err:
-                raise UsageError(str(err)) from None
+                raise ServeError(str(err)) from None
             self.scene_key = _scene_key(scene)
         _check_port(host, port)
         self.shared = shared
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         if port != 0 and self.server.get_port() != port:
             self.server.stop()
-            raise UsageError(f"cannot listen on {host}:{port}: port is busy")
+            raise ServeError(f"cannot listen on {host}:{port}: port is busy")
         self.host = host
         self.port = self.server.get_port()
         self.server.gui.configure_theme(show_share_button=False, control_width="medium")
@@ -154,7 +157,7 @@ class SandboxServer:
 
 def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,
           shared: bool = False) -> int:
-    """Run the sandbox until Ctrl-C; a bad scene or busy port raises :class:`UsageError`."""
+    """Run the sandbox until Ctrl-C; a bad scene or busy port raises :class:`ServeError`."""
     keep_freed_memory()  # no page-fault storm on every update (see app/allocator.py)
     sandbox = SandboxServer(scene, host, port, shared)
     mode = "one scene shared by every tab" if shared else "one sandbox per browser tab"

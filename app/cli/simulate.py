@@ -27,7 +27,7 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from app.main import UsageError, load_cli_scene
+from app.cli.common import UsageError, load_cli_scene
 from qhcore import sim
 from qhcore.scene import Scene
 

@@ -16,7 +16,7 @@ import numpy as np
 import viser
 import viser.uplot
 
-from app.state import SandboxState, ViewParams
+from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
     Scene,
     SceneError,

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from app.main import load_cli_scene
+from app.cli.common import load_cli_scene
 from qhcore.critical import critical_points_to_json, find_critical_points
 from qhcore.field import compile_field
 
