@@ -116,7 +116,7 @@ def run(updates: int, interval: float, drag_start: bool = True) -> dict[str, Any
     p95 = lat[min(len(lat) - 1, round(0.95 * (len(lat) - 1)))]
     return {
         "updates": updates,
-        "surface_vertices": sb.loop.result.mesh.nx * sb.loop.result.mesh.ny
+        "surface_vertices": sb.loop.result.nx * sb.loop.result.ny
         if sb.loop.result is not None else 0,
         "latency_median_ms": round(statistics.median(lat), 2),
         "latency_p95_ms": round(p95, 2),

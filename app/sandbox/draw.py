@@ -54,41 +54,24 @@ def _quat_z(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
 
 
-def draw_surface(api: viser.SceneApi, nodes: FieldNodes, mesh: SurfaceMesh,
-                 visible: bool) -> int:
-    """Replace the height surface; returns the GLB size, bytes."""
-    glb = surface_glb(mesh)
+def draw_surface(api: viser.SceneApi, nodes: FieldNodes, glb: bytes, visible: bool) -> int:
+    """Replace the height surface (GLB bytes from the compute pool); returns their size."""
     nodes.surface = api.add_glb("/field/surface", glb, visible=visible,
                                 cast_shadow=False, receive_shadow=False)
     return len(glb)
 
 
-def draw_streamlines(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField,
-                     hm: HeightMap, seg: NDArray[np.float64], sp: NDArray[np.float64],
-                     visible: bool, extent: float) -> int:
-    """One line-segments node for every streamline, lifted onto the surface, coloured by
-    log speed. Returns the payload size (points + colours), bytes."""
-    if len(seg) == 0 or not visible:
+def draw_streamlines(api: viser.SceneApi, nodes: FieldNodes, points: NDArray[np.float32],
+                     colors: NDArray[np.uint8], visible: bool) -> int:
+    """One line-segments node for every streamline: ``points`` (M, 2, 3) already on the
+    surface, ``colors`` (M, 2, 3) RGB. Returns the payload size, bytes."""
+    if len(points) == 0 or not visible:
         if nodes.streamlines is not None:
             nodes.streamlines.visible = False
         return 0
-    z = hm.z_at(field, seg.astype(np.float32)) + np.float32(0.004 * extent)
-    pts = np.concatenate([seg.astype(np.float32), z[..., None]], axis=-1)
-    ls = np.log10(np.maximum(sp, 1e-9))
-    lo, hi = np.percentile(ls, (5, 95))
-    t = (ls - lo) / max(hi - lo, 1e-9)
-    rgb = hot_colours(t)
     nodes.streamlines = api.add_line_segments(
-        "/field/streamlines", pts, rgb, thickness=1.5, thickness_units="screen")
-    return pts.nbytes + rgb.nbytes
-
-
-def hot_colours(t: NDArray[np.floating]) -> NDArray[np.uint8]:
-    """Black-red-yellow-white of t in [0, 1]: streamlines stand out on the viridis surface."""
-    tc = 0.15 + 0.85 * np.clip(t, 0.0, 1.0)
-    rgb = np.stack([np.clip(3 * tc, 0, 1), np.clip(3 * tc - 1, 0, 1), np.clip(3 * tc - 2, 0, 1)],
-                   axis=-1)
-    return (rgb * 255).astype(np.uint8)
+        "/field/streamlines", points, colors, thickness=1.5, thickness_units="screen")
+    return points.nbytes + colors.nbytes
 
 
 def draw_arrows(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField, hm: HeightMap,

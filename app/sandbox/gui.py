@@ -16,6 +16,7 @@ import numpy as np
 import viser
 import viser.uplot
 
+from app.sandbox.safe_text import plain_text, untrusted_markdown
 from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
     Scene,
@@ -25,6 +26,10 @@ from qhcore.scene import (
     resolve_scene,
 )
 
+MAX_UPLOAD_BYTES = 1 << 20
+"""Largest scene file an upload may carry (1 MiB); larger ones are refused unread."""
+UPLOAD_PART_BYTES = 512 * 1024
+"""viser's client sends a file in parts of this size."""
 UPLOAD_PREFIX = "upload: "
 """The scene dropdown's entry for an uploaded scene (choosing a static one again works)."""
 SurfaceLabel = {"Phi (potential)": "phi", "log10 speed |v|": "log_speed"}
@@ -186,6 +191,38 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
     )
 
 
+def limit_uploads(gui: viser.GuiApi, upload: viser.GuiUploadButtonHandle,
+                  state: SandboxState) -> None:
+    """Refuse an upload over :data:`MAX_UPLOAD_BYTES` as soon as it announces itself.
+
+    viser buffers every part of an upload in memory until the last one arrives; a 50 MB
+    file would sit there (and then be parsed). This handler runs right after viser's own
+    for the announcement: it drops the transfer from viser's buffer (later parts of an
+    unknown transfer are discarded as they arrive), tells the client the transfer is over
+    (so its progress bar closes) and says why in the panel. The scene is kept.
+    """
+    from viser import _messages
+
+    uuid = upload._impl.uuid
+    max_parts = -(-MAX_UPLOAD_BYTES // UPLOAD_PART_BYTES)
+
+    def on_start(_client_id: int, msg: _messages.FileTransferStartUpload) -> None:
+        if msg.source_component_uuid != uuid:
+            return
+        if 0 <= msg.size_bytes <= MAX_UPLOAD_BYTES and 0 <= msg.part_count <= max_parts:
+            return
+        gui._current_file_upload_states.pop(msg.transfer_uuid, None)
+        gui._websock_interface.queue_message(_messages.FileTransferPartAck(
+            source_component_uuid=uuid, transfer_uuid=msg.transfer_uuid,
+            transferred_bytes=max(msg.size_bytes, 0), total_bytes=max(msg.size_bytes, 0)))
+        name = Path(msg.filename).name or "upload"
+        state.set_message(f"Upload rejected: {name}: {msg.size_bytes / 1e6:.1f} MB is over "
+                          f"the {MAX_UPLOAD_BYTES / 1e6:.1f} MB limit for scene files; the "
+                          "current scene is kept.")
+
+    gui._websock_interface.register_handler(_messages.FileTransferStartUpload, on_start)
+
+
 # -- scene edits (pure: Scene -> Scene; the state applies them and reports SceneError) -------
 
 def _set_field(key: str, value: float) -> Callable[[Scene], Scene]:
@@ -252,6 +289,15 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
                     return
                 if value != target.value:
                     state.mark("gui")  # the panel shows the clamped value
+            elif isinstance(target, viser.GuiDropdownHandle) and value not in target.options:
+                # a hand-made message: never an option the panel did not offer
+                state.set_message(f"Ignored {target.label!s}: {str(value)[:80]!r} is not "
+                                  "one of its options.")
+                state.mark("gui")
+                return
+            elif isinstance(target, viser.GuiCheckboxHandle) and not isinstance(value, bool):
+                state.mark("gui")
+                return
             fn(value)
         return cb
 
@@ -317,6 +363,9 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         if v in uploaded:
             state.load_scene(uploaded[v], v)
             return
+        if v not in scene_options():  # only shipped scenes: never a path from a client
+            state.set_message(f"No shipped scene is called {v[:80]!r}.")
+            return
         try:
             scene = resolve_scene(v)
         except SceneError as err:
@@ -331,19 +380,19 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         name = Path(f.name).name or "upload"
         suffix = Path(name).suffix.lower()
         if suffix not in (".toml", ".json"):
-            state.set_message(f"**Upload rejected:** {name}: expected a .toml or .json scene "
+            state.set_message(f"Upload rejected: {name}: expected a .toml or .json scene "
                               "file; the current scene is kept.")
             return
         try:
             scene = parse_scene_text(f.content, "toml" if suffix == ".toml" else "json", name)
         except SceneError as err:
-            state.set_message(f"**Upload rejected:** {err}; the current scene is kept.")
+            state.set_message(f"Upload rejected: {err}; the current scene is kept.")
             return
         key = f"{UPLOAD_PREFIX}{name}"
         uploaded.clear()
         uploaded[key] = scene
         state.load_scene(scene, key)
-        state.set_message(f"Loaded **{name}**.")
+        state.set_message(f"Loaded {name}.")
 
     @h.download.on_click
     def _(event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
@@ -396,7 +445,8 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
             static = [o for o in h.scene_select.options if not o.startswith(UPLOAD_PREFIX)]
             h.scene_select.options = (scene_key, *static)
         _put(h.scene_select, scene_key)
-    h.description.content = f"### {scene.name}\n\n{scene.description.strip()}"
+    h.description.content = (f"### {plain_text(scene.name)}\n\n"
+                             f"{untrusted_markdown(scene.description.strip())}")
     ext = scene.extent
     _set_slider(h.k_t, scene.field.k_t, 5.0)
     _set_slider(h.uniform_speed, scene.field.uniform_speed, 5.0)
@@ -431,6 +481,10 @@ def sync_view(h: GuiHandles, view: ViewParams, time_scale: float) -> None:
     _put(h.height_scale, view.height_scale)
     _put(h.density, view.streamline_density)
     _put(h.time_scale, time_scale)
+    _put(h.surface, next(k for k, v in SurfaceLabel.items() if v == view.surface))
+    _put(h.show_streamlines, view.show_streamlines)
+    _put(h.show_arrows, view.show_arrows)
+    _put(h.obstacle_style, view.obstacle_style)
 
 
 def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> None:

@@ -21,7 +21,8 @@ import numpy as np
 import viser
 
 from app.sandbox import draw
-from app.sandbox.analysis import CriticalPoint, critical_points, streamline_segments
+from app.sandbox.analysis import CriticalPoint
+from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest
 from app.sandbox.gui import (
     GuiHandles,
     legend_html,
@@ -30,16 +31,11 @@ from app.sandbox.gui import (
     sync_view,
 )
 from app.sandbox.interaction import Gizmos, build_gizmos, place_gizmos
+from app.sandbox.safe_text import plain_text
 from app.sandbox.simulation import OUTCOME_TEXT, Pose, SimRunner
 from app.sandbox.state import SandboxState, Snapshot
-from app.sandbox.surface import (
-    HeightMap,
-    SurfaceMesh,
-    build_surface,
-    grid_shape,
-    local_surface,
-)
-from qhcore.field import CompiledField, compile_field, sample_grid, singular_points
+from app.sandbox.surface import HeightMap, local_surface
+from qhcore.field import singular_points
 from qhcore.scene import Robot, Scene
 
 FRAME_S = 1.0 / 30.0
@@ -61,18 +57,6 @@ class DrawTarget:
 
 
 @dataclass
-class FieldResult:
-    """Everything the field layers show, computed from one snapshot."""
-
-    field: CompiledField
-    mesh: SurfaceMesh
-    seg: np.ndarray
-    seg_speed: np.ndarray
-    critical: list[CriticalPoint]
-    compute_ms: float
-
-
-@dataclass
 class LoopStats:
     """Timings of the last field update (read by the benchmark and tests)."""
 
@@ -82,27 +66,11 @@ class LoopStats:
     last_bytes: int = 0
     critical: list[CriticalPoint] = field(default_factory=list)
     n_segments: int = 0
+    n_vertices: int = 0
+    """Surface vertices of the last update (lower while many tabs drag)."""
     robot_xy: tuple[float, float] = (math.nan, math.nan)
     sim_time: float = 0.0
     outcome: str | None = None
-
-
-def compute_field(scene: Scene, view_n_vertices: int, surface: str, height_scale: float,
-                  density: int, with_streamlines: bool) -> FieldResult:
-    """Surface, streamlines and critical points for a scene (pure; no viser)."""
-    t0 = time.perf_counter()
-    f = compile_field(scene)
-    nx, ny = grid_shape(scene.bounds, view_n_vertices)
-    g = sample_grid(f, scene.bounds, nx, ny)  # one field evaluation shared by all layers
-    mesh = build_surface(f, scene.bounds, mode="phi" if surface == "phi" else "log_speed",
-                         height_scale=height_scale, sample=g)
-    if with_streamlines:
-        goal_r = 0.0 if scene.goal is None else scene.goal.radius
-        seg, sp = streamline_segments(f, scene.bounds, density, sample=g, goal_radius=goal_r)
-    else:
-        seg, sp = np.zeros((0, 2, 2), np.float32), np.zeros((0, 2), np.float32)
-    crit = critical_points(f, scene.bounds, sample=g)
-    return FieldResult(f, mesh, seg, sp, crit, 1e3 * (time.perf_counter() - t0))
 
 
 ERROR_RETRY_S = (0.2, 2.0)
@@ -113,9 +81,12 @@ class SandboxLoop(threading.Thread):
     """Computes and draws for one :class:`SandboxState`; stop with ``state.close()``."""
 
     def __init__(self, state: SandboxState, target: DrawTarget, gui: GuiHandles,
-                 scene_key: str | None) -> None:
-        super().__init__(daemon=True, name="qh-sandbox-loop")
+                 scene_key: str | None, pool: ComputePool | None = None, tab: int = 0) -> None:
+        super().__init__(daemon=True, name=f"qh-sandbox-loop-{tab}")
         self.state = state
+        self.pool = ComputePool(workers=0) if pool is None else pool
+        """Where the field layers are computed (shared by the server's sandboxes)."""
+        self.tab = tab
         self.target = target
         self.gui = gui
         self.scene_key = scene_key
@@ -126,7 +97,7 @@ class SandboxLoop(threading.Thread):
         self.critical_nodes = draw.CriticalNodes()
         self.gizmos = Gizmos()
         self.runner = SimRunner(state.scene)
-        self.result: FieldResult | None = None
+        self.result: FieldFrame | None = None
         self._gizmo_count = -1
         self._robot_model: str | None = "?"
         self._last_tick = time.perf_counter()
@@ -166,9 +137,13 @@ class SandboxLoop(threading.Thread):
         sim_changed = self._advance_sim(snap, wall)
         if not snap.dirty and not sim_changed:
             return
+        # compute outside atomic(): the frame comes from a worker process
+        frame = self._compute(snap) if "field" in snap.dirty or self.result is None else None
+        if self.state.closed:
+            return
         with self.target.atomic():
-            if "field" in snap.dirty or self.result is None:
-                self._draw_field(snap)
+            if frame is not None:
+                self._draw_field(snap, frame)
             hm = self._height()
             assert self.result is not None
             if "gui" in snap.dirty:
@@ -197,27 +172,34 @@ class SandboxLoop(threading.Thread):
 
     # -- layers ----------------------------------------------------------------------------
 
-    def _draw_field(self, snap: Snapshot) -> None:
+    def _compute(self, snap: Snapshot) -> FieldFrame:
+        """The field frame for a snapshot; while dragging at the drag resolution, lowered
+        further when many tabs share the workers (see :meth:`ComputePool.budget`)."""
         v = snap.view
-        res = compute_field(
-            snap.scene, DRAG_VERTICES if snap.dragging else v.n_vertices, v.surface,
-            v.height_scale, v.streamline_density, v.show_streamlines)
+        density = v.streamline_density if v.show_streamlines else 0
+        n_vertices = v.n_vertices
+        if snap.dragging:
+            n_vertices, density = self.pool.budget(DRAG_VERTICES, density,
+                                                   self.pool.busy_tabs())
+        req = FieldRequest(snap.scene, n_vertices, v.surface, v.height_scale, density)
+        return self.pool.compute(req, self.tab)
+
+    def _draw_field(self, snap: Snapshot, res: FieldFrame) -> None:
+        v = snap.view
         self.result = res
         t0 = time.perf_counter()
         api = self.target.scene
         inspecting = snap.inspect_index is not None
-        nbytes = draw.draw_surface(api, self.field_nodes, res.mesh, visible=not inspecting)
-        nbytes += draw.draw_streamlines(api, self.field_nodes, res.field, res.mesh.height,
-                                        res.seg, res.seg_speed,
-                                        v.show_streamlines and not inspecting,
-                                        snap.scene.extent)
-        draw.draw_arrows(api, self.field_nodes, res.field, res.mesh.height, snap.scene,
+        nbytes = draw.draw_surface(api, self.field_nodes, res.surface_glb, visible=not inspecting)
+        nbytes += draw.draw_streamlines(api, self.field_nodes, res.line_points, res.line_colors,
+                                        v.show_streamlines and not inspecting)
+        draw.draw_arrows(api, self.field_nodes, res.field, res.height, snap.scene,
                          v.show_arrows and not inspecting)
-        draw.draw_critical(api, self.critical_nodes, res.critical, res.field, res.mesh.height,
+        draw.draw_critical(api, self.critical_nodes, res.critical, res.field, res.height,
                            snap.scene.extent)
         if self.critical_nodes.frame is not None and inspecting:
             self.critical_nodes.frame.visible = False
-        _set_content(self.gui.legend, legend_html(v.surface, res.mesh.height.quantiles))
+        _set_content(self.gui.legend, legend_html(v.surface, res.height.quantiles))
         _set_content(self.gui.critical_list, draw.critical_markdown(res.critical))
         opts = tuple(f"{i}: {c.kind}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
@@ -227,11 +209,12 @@ class SandboxLoop(threading.Thread):
         self.stats.last_draw_ms = 1e3 * (time.perf_counter() - t0)
         self.stats.last_bytes = nbytes
         self.stats.critical = list(res.critical)
-        self.stats.n_segments = len(res.seg)
+        self.stats.n_segments = len(res.line_points)
+        self.stats.n_vertices = res.nx * res.ny
 
     def _height(self) -> HeightMap:
         assert self.result is not None
-        return self.result.mesh.height
+        return self.result.height
 
     def _height_fn(self, hm: HeightMap) -> Callable[[tuple[float, float]], float]:
         assert self.result is not None
@@ -247,7 +230,7 @@ class SandboxLoop(threading.Thread):
         sync_obstacle_editor(g, snap.scene, snap.selected)
         sync_view(g, snap.view, snap.sim.time_scale)
         msg = self.state.message
-        g.message.content = msg
+        g.message.content = plain_text(msg)  # it may quote file names and keys
         g.message.visible = bool(msg)
 
     def _draw_inspect(self, snap: Snapshot) -> None:
@@ -369,7 +352,7 @@ class SandboxLoop(threading.Thread):
 def _footprint(pose: Pose, robot: Robot | None, extent: float) -> np.ndarray:
     """Ground points under the drawn robot (its reference point, wheels, disc rim), (N, 2).
 
-    >>> from app.simulation import Pose
+    >>> from app.sandbox.simulation import Pose
     >>> _footprint(Pose(0.0, 0.0, 0.0), None, 1.0).shape
     (1, 2)
     """

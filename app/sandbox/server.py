@@ -1,25 +1,42 @@
 """The viser server: one sandbox per browser tab (default) or one shared by every tab.
 
-A sandbox is a :class:`~app.state.SandboxState`, its panel and its loop thread. Per tab,
-everything lives on the client's own handles (``client.scene``/``client.gui``) and is
-torn down on disconnect; with ``--shared`` one sandbox draws on ``server.scene``/``gui``.
+A sandbox is a :class:`~app.sandbox.state.SandboxState`, its panel and its loop thread.
+Per tab, everything lives on the client's own handles (``client.scene``/``client.gui``)
+and is torn down on disconnect; with ``--shared`` one sandbox draws on
+``server.scene``/``gui``. All sandboxes share one :class:`~app.sandbox.compute.ComputePool`
+of worker processes for the field layers.
+
+Safe by default (:mod:`app.sandbox.security`): it binds 127.0.0.1 unless told otherwise,
+refuses pages and websockets from other origins and Host names that are not this server,
+never opens viser's share tunnel, and caps uploads (:data:`app.sandbox.gui.MAX_UPLOAD_BYTES`).
 """
 
 from __future__ import annotations
 
+import signal
 import socket
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 
 import viser
 
 from app.sandbox.allocator import keep_freed_memory
-from app.sandbox.gui import GuiHandles, build_gui, connect
+from app.sandbox.compute import ComputePool
+from app.sandbox.gui import GuiHandles, build_gui, connect, limit_uploads
 from app.sandbox.loop import DrawTarget, SandboxLoop, overview_pose, set_overview_camera
+from app.sandbox.security import AccessPolicy, disable_share_tunnel, guarded_websockets
 from app.sandbox.state import SandboxState
 from qhcore.scene import Scene, SceneError, resolve_scene
+
+STOP_TIMEOUT_S = 2.0
+"""Ctrl-C or SIGTERM ends the server within this, clients connected or not."""
+
+
+class ServeError(Exception):
+    """The server cannot start: a bad scene, a busy port, a bad option (one line)."""
 
 
 @dataclass
@@ -52,15 +69,12 @@ def _scene_key(scene_arg: str) -> str:
     return path.stem if path.suffix in (".toml", ".json") else scene_arg
 
 
-class ServeError(Exception):
-    """The server cannot start: a bad scene, a busy port (one line, for the CLI)."""
-
-
 class SandboxServer:
-    """Owns the viser server and its sandboxes; ``stop()`` ends everything."""
+    """Owns the viser server, the compute pool and the sandboxes; ``stop()`` ends all."""
 
     def __init__(self, scene: str | Scene = "fig4_holonomic_go_round", host: str = "127.0.0.1",
-                 port: int = 8080, shared: bool = False, verbose: bool = False) -> None:
+                 port: int = 8080, shared: bool = False, verbose: bool = False,
+                 allow_origins: tuple[str, ...] = (), workers: int | None = None) -> None:
         if isinstance(scene, Scene):
             self.scene, self.scene_key = scene, scene.name
         else:
@@ -69,14 +83,24 @@ class SandboxServer:
             except SceneError as err:
                 raise ServeError(str(err)) from None
             self.scene_key = _scene_key(scene)
+        if workers is not None and not 0 <= workers <= 64:
+            raise ServeError(f"--workers: must be between 0 and 64, got {workers}")
+        try:
+            self.policy = AccessPolicy.from_allow_origin(allow_origins)
+        except ValueError as err:
+            raise ServeError(str(err)) from None
         _check_port(host, port)
         self.shared = shared
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        with guarded_websockets(self.policy):
+            self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        disable_share_tunnel(self.server)
         if port != 0 and self.server.get_port() != port:
             self.server.stop()
             raise ServeError(f"cannot listen on {host}:{port}: port is busy")
         self.host = host
         self.port = self.server.get_port()
+        self.pool = ComputePool(workers)
+        self.pool.start()
         self.server.gui.configure_theme(show_share_button=False, control_width="medium")
         self.server.gui.main_panel.dock_right()  # docked: the panel never covers the view
         self._lock = threading.Lock()
@@ -87,7 +111,7 @@ class SandboxServer:
         if shared:
             self.shared_sandbox = self._make(self.server.scene, self.server.gui,
                                              self.server.atomic, self._all_cameras,
-                                             self.server.flush)
+                                             self.server.flush, tab=-1)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
@@ -107,14 +131,15 @@ class SandboxServer:
         return [c.camera for c in self.server.get_clients().values()]
 
     def _make(self, scene_api: viser.SceneApi, gui_api: viser.GuiApi, atomic: object,
-              cameras: object, flush: object) -> Sandbox:
+              cameras: object, flush: object, tab: int) -> Sandbox:
         state = SandboxState(scene=self.scene, initial_scene=self.scene, scene_key=self.scene_key,
                              selected=0 if self.scene.obstacles else None)
         handles = build_gui(gui_api, self.scene, self.scene_key)
         connect(handles, state)
+        limit_uploads(gui_api, handles.upload, state)
         target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
                             cameras=cameras, flush=flush)  # type: ignore[arg-type]
-        loop = SandboxLoop(state, target, handles, self.scene_key)
+        loop = SandboxLoop(state, target, handles, self.scene_key, pool=self.pool, tab=tab)
         loop.start()
         return Sandbox(state, handles, loop)
 
@@ -126,7 +151,7 @@ class SandboxServer:
         client.gui.configure_theme(show_share_button=False, control_width="medium")
         client.gui.main_panel.dock_right()
         sb = self._make(client.scene, client.gui, client.atomic, lambda: [client.camera],
-                        client.flush)
+                        client.flush, tab=client.client_id)
         with self._lock:
             self.sandboxes[client.client_id] = sb
         set_overview_camera(client.camera, self.scene)
@@ -136,6 +161,7 @@ class SandboxServer:
             sb = self.sandboxes.pop(client.client_id, None)
         if sb is not None:
             sb.close()
+        self.pool.forget(client.client_id)
 
     def sandbox_for(self, client_id: int) -> Sandbox | None:
         """The sandbox a client sees (the shared one with --shared)."""
@@ -145,6 +171,7 @@ class SandboxServer:
             return self.sandboxes.get(client_id)
 
     def stop(self) -> None:
+        """End every sandbox, the workers and the server (about a second at most)."""
         with self._lock:
             boxes = list(self.sandboxes.values())
             self.sandboxes.clear()
@@ -152,22 +179,37 @@ class SandboxServer:
             boxes.append(self.shared_sandbox)
         for sb in boxes:
             sb.close()
+        self.pool.close()  # loops waiting for a frame wake up and end
         self.server.stop()
 
 
 def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,
-          shared: bool = False) -> int:
-    """Run the sandbox until Ctrl-C; a bad scene or busy port raises :class:`ServeError`."""
-    keep_freed_memory()  # no page-fault storm on every update (see app/allocator.py)
-    sandbox = SandboxServer(scene, host, port, shared)
-    mode = "one scene shared by every tab" if shared else "one sandbox per browser tab"
-    print(f"qh-sandbox: serving {sandbox.scene_key!r} ({mode}) at {sandbox.url}", flush=True)
-    print("Press Ctrl-C to stop.", flush=True)
+          shared: bool = False, allow_origins: tuple[str, ...] = (),
+          workers: int | None = None) -> int:
+    """Run the sandbox until Ctrl-C (SIGINT) or SIGTERM; either ends it within
+    :data:`STOP_TIMEOUT_S`. A bad scene, option or busy port raises :class:`ServeError`."""
+    keep_freed_memory()  # no page-fault storm on every update (see app/sandbox/allocator.py)
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        print("\nqh-sandbox: stopped", flush=True)
+        sandbox = SandboxServer(scene, host, port, shared, allow_origins=allow_origins,
+                                workers=workers)
+        mode = "one scene shared by every tab" if shared else "one sandbox per browser tab"
+        print(f"qh-sandbox: serving {sandbox.scene_key!r} ({mode}) at {sandbox.url}",
+              flush=True)
+        print("Press Ctrl-C to stop.", flush=True)
+        try:
+            while not stop.wait(0.5):
+                pass
+        finally:
+            t0 = time.monotonic()
+            sandbox.stop()
+            print(f"\nqh-sandbox: stopped ({time.monotonic() - t0:.1f} s)", flush=True)
     finally:
-        sandbox.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0

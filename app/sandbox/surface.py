@@ -68,6 +68,14 @@ def colormap(t: NDArray[np.floating]) -> NDArray[np.uint8]:
     return _VIRIDIS_LUT.take(idx, axis=0)
 
 
+def hot_colours(t: NDArray[np.floating]) -> NDArray[np.uint8]:
+    """Black-red-yellow-white of t in [0, 1]: streamlines stand out on the viridis surface."""
+    tc = 0.15 + 0.85 * np.clip(t, 0.0, 1.0)
+    rgb = np.stack([np.clip(3 * tc, 0, 1), np.clip(3 * tc - 1, 0, 1), np.clip(3 * tc - 2, 0, 1)],
+                   axis=-1)
+    return (rgb * 255).astype(np.uint8)
+
+
 def grid_shape(bounds: Bounds, n_vertices: int) -> tuple[int, int]:
     """(nx, ny) with about ``n_vertices`` points and square-ish cells for the bounds' aspect."""
     (x0, y0), (x1, y1) = bounds

@@ -1,0 +1,325 @@
+"""The server as an attacker meets it: foreign Host names (DNS rebinding), other origins,
+the share tunnel, oversized messages and uploads. Real sockets and websocket clients
+against an in-process server; the browser side is in tests/browser/test_security_browser.py.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import http.client
+import ipaddress
+import socket
+import time
+import uuid
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+
+from app.sandbox.gui import MAX_UPLOAD_BYTES, UPLOAD_PART_BYTES
+from app.sandbox.security import MAX_INCOMING_MESSAGE_BYTES, AccessPolicy, parse_allowed
+from app.sandbox.server import SandboxServer, ServeError
+from app.sandbox.wire import WireClient, has_surface
+
+PORT = 8080
+HERE = ("127.0.0.1", PORT)
+
+
+def refusal(policy: AccessPolicy, host: str | None, origin: str | None = None,
+            websocket: bool = True, local: tuple[str, int] = HERE) -> str | None:
+    headers: dict[str, str] = {}
+    if host is not None:
+        headers["Host"] = host
+    if websocket:
+        headers["Upgrade"] = "websocket"
+    if origin is not None:
+        headers["Origin"] = origin
+    return policy.refusal(headers, local)
+
+
+@pytest.mark.parametrize("host", [
+    "127.0.0.1:8080", "localhost:8080", "LOCALHOST:8080", "[::1]:8080", "127.0.0.2:8080",
+    "student.localhost:8080", "localhost.:8080",
+])
+def test_local_hosts_pass(host: str) -> None:
+    assert refusal(AccessPolicy(), host, websocket=False) is None
+
+
+@pytest.mark.parametrize("host", [
+    "evil.example:8080",        # DNS rebinding: a name that resolves here is not this server
+    "127.0.0.1.evil.example:8080", "localhost.evil.example:8080",
+    "10.1.2.3:8080",            # an address that is not the one the request came in on
+    "127.0.0.1:9999",           # another port
+    "127.0.0.1:notaport", "",
+])
+def test_foreign_hosts_are_refused(host: str) -> None:
+    assert refusal(AccessPolicy(), host, websocket=False) is not None
+    assert refusal(AccessPolicy(), None, websocket=False) is not None
+
+
+def test_lab_address_passes_when_the_request_arrived_on_it() -> None:
+    """Bound to 0.0.0.0, students type the teacher's IP: Host is the address the request
+    arrived on (an IP literal), which no rebinding name can be."""
+    policy = AccessPolicy()
+    assert refusal(policy, "192.168.1.10:8080", local=("192.168.1.10", 8080),
+                   websocket=False) is None
+    assert refusal(policy, "192.168.1.10:8080", local=("::ffff:192.168.1.10", 8080),
+                   websocket=False) is None
+    assert refusal(policy, "192.168.1.11:8080", local=("192.168.1.10", 8080),
+                   websocket=False) is not None
+    name = socket.gethostname()
+    assert refusal(policy, f"{name}:8080", websocket=False) is None
+
+
+@pytest.mark.parametrize(("origin", "ok"), [
+    (None, True),                            # not a page (browsers always send Origin)
+    ("http://127.0.0.1:8080", True),         # the sandbox's own page
+    ("HTTP://127.0.0.1:8080", True),
+    ("http://127.0.0.1:9999", False),        # another local port: another origin
+    ("http://localhost:8080", False),        # same machine, other origin than Host
+    ("https://127.0.0.1:8080", False),
+    ("null", False),                         # sandboxed iframe, file://
+    ("http://evil.example", False),
+    ("file://", False),
+])
+def test_websocket_origin_must_be_the_pages_own(origin: str | None, ok: bool) -> None:
+    assert (refusal(AccessPolicy(), "127.0.0.1:8080", origin) is None) == ok
+
+
+def test_allow_origin_names_extra_origins_and_hosts() -> None:
+    policy = AccessPolicy.from_allow_origin(("https://lab.school.example:8443", "pc7"))
+    assert refusal(policy, "lab.school.example:8443", "https://lab.school.example:8443") is None
+    assert refusal(policy, "pc7:8080", "http://pc7:8080") is None
+    assert refusal(policy, "pc8:8080", "http://pc8:8080") is not None
+    with pytest.raises(ValueError, match="not an http"):
+        parse_allowed(("ftp://x",))
+    with pytest.raises(ServeError, match="not an http"):
+        SandboxServer(port=0, workers=0, allow_origins=("javascript://x",))
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[SandboxServer]:
+    srv = SandboxServer(port=0, workers=0)
+    yield srv
+    srv.stop()
+
+
+def _get(port: int, host_header: str) -> tuple[int, bytes]:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    try:
+        conn.request("GET", "/", headers={"Host": host_header})
+        resp = conn.getresponse()
+        return resp.status, resp.read()
+    finally:
+        conn.close()
+
+
+def test_http_with_a_foreign_host_is_refused(server: SandboxServer) -> None:
+    status, body = _get(server.port, f"evil.example:{server.port}")
+    assert status == 403 and b"evil.example" in body
+    status, body = _get(server.port, f"127.0.0.1:{server.port}")
+    assert status == 200 and b"<html" in body.lower()
+    assert any("evil.example" in r for r in server.policy.refusals)
+
+
+def _connected(srv: SandboxServer, client: WireClient) -> Any:
+    before = set(srv.sandboxes)
+    client.hello()
+    client.until(has_surface)
+    new = set(srv.sandboxes) - before
+    return srv.sandboxes[new.pop()] if new else None
+
+
+def test_websocket_from_another_origin_is_refused(server: SandboxServer) -> None:
+    with pytest.raises(InvalidStatus) as err:
+        WireClient(server.url, origin="http://127.0.0.1:1")
+    assert err.value.response.status_code == 403
+    with pytest.raises(InvalidStatus) as err:
+        WireClient(server.url, host_header=f"rebind.example:{server.port}")
+    assert err.value.response.status_code == 403
+    with pytest.raises(InvalidStatus) as err:  # two Host headers: which one is it?
+        WireClient(server.url, extra_headers={"Host": f"rebind.example:{server.port}"})
+    assert err.value.response.status_code == 403
+    own = WireClient(server.url, origin=f"http://127.0.0.1:{server.port}")
+    try:
+        assert _connected(server, own) is not None
+    finally:
+        own.close()
+
+
+def _share_attempts(monkeypatch: pytest.MonkeyPatch) -> tuple[list[Any], list[Any]]:
+    """Record every share tunnel viser creates and every non-loopback connect()."""
+    import viser._viser as viser_module
+
+    tunnels: list[Any] = []
+    outbound: list[Any] = []
+
+    class RecordingTunnel:
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            tunnels.append(args)
+
+        def get_status(self) -> str:
+            return "failed"  # so viser's request_share_url returns instead of waiting
+
+        def __getattr__(self, name: str) -> Any:
+            return lambda *a, **k: (lambda fn: fn)
+
+    monkeypatch.setattr(viser_module, "ViserTunnel", RecordingTunnel)
+    real_connect = socket.socket.connect
+
+    def connect(sock: socket.socket, address: Any) -> Any:
+        host = address[0] if isinstance(address, tuple) else str(address)
+        try:
+            local = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            local = host == "localhost"
+        if not local:
+            outbound.append(address)
+        return real_connect(sock, address)
+
+    monkeypatch.setattr(socket.socket, "connect", connect)
+    return tunnels, outbound
+
+
+def _ask_for_share_url(url: str) -> list[dict[str, Any]]:
+    """Send the raw ShareUrlRequest a hand-made client can send; what came back."""
+    c = WireClient(url)
+    try:
+        c.hello()
+        c.drain(1.0)
+        c.send("ShareUrlRequest")
+        c.send("ShareUrlDisconnect")
+        got: list[dict[str, Any]] = []
+        t_end = time.monotonic() + 1.5  # the handlers run on viser's thread pool
+        while time.monotonic() < t_end:
+            with contextlib.suppress(TimeoutError):
+                got += c.recv(timeout=0.2)
+        return got
+    finally:
+        c.close()
+
+
+def test_share_url_request_opens_no_tunnel(server: SandboxServer,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    tunnels, outbound = _share_attempts(monkeypatch)
+    got = _ask_for_share_url(server.url)
+    assert tunnels == [] and outbound == []
+    assert not [m for m in got if m.get("type") == "ShareUrlUpdated" and m.get("share_url")]
+    with pytest.raises(RuntimeError, match="never opens"):
+        server.server.request_share_url()
+
+
+def test_plain_viser_would_open_the_tunnel(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The control: the same message makes an unguarded viser server build its tunnel, so
+    the test above would see an attempt."""
+    import viser
+
+    tunnels, _ = _share_attempts(monkeypatch)
+    plain = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        _ask_for_share_url(f"http://127.0.0.1:{plain.get_port()}")
+        assert len(tunnels) == 1
+    finally:
+        plain.stop()
+
+
+def test_one_huge_message_closes_only_that_connection(server: SandboxServer) -> None:
+    bad = WireClient(server.url)
+    good = WireClient(server.url)
+    try:
+        bad.hello()
+        good.hello()
+        bad.drain(0.5)
+        good.drain(0.5)
+        bad.send_raw(b"\0" * (MAX_INCOMING_MESSAGE_BYTES + 1))
+        with pytest.raises(ConnectionClosed) as err:
+            bad.until(lambda _m: False, timeout=10)
+        assert err.value.rcvd is not None and err.value.rcvd.code == 1009  # message too big
+        good.set_gui("k_t (vortex)", 0.25)
+        good.until(has_surface, timeout=30)  # the other tab is served as before
+    finally:
+        bad.close()
+        good.close()
+
+
+def _peak_rss_bytes() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def _upload(client: WireClient, name: str, content: bytes | None, declared: int) -> str:
+    """Send a file as viser's page does: a start message, then 512 KiB parts."""
+    transfer = str(uuid.uuid4())
+    button = client.gui_uuid("Upload scene (.toml/.json)")
+    n_parts = -(-declared // UPLOAD_PART_BYTES)
+    client.send("FileTransferStartUpload", source_component_uuid=button,
+                transfer_uuid=transfer, filename=name, mime_type="", size_bytes=declared,
+                part_count=n_parts)
+    part = b"x" * UPLOAD_PART_BYTES
+    for i in range(n_parts):
+        chunk = part if content is None else content[i * UPLOAD_PART_BYTES:
+                                                     (i + 1) * UPLOAD_PART_BYTES]
+        client.send("FileTransferPart", source_component_uuid=button, transfer_uuid=transfer,
+                    part_index=i, content=chunk)
+    return transfer
+
+
+def test_a_50_mb_upload_is_refused_unread(server: SandboxServer) -> None:
+    c = WireClient(server.url)
+    try:
+        sb = _connected(server, c)
+        scene = sb.state.scene
+        peak = _peak_rss_bytes()
+        _upload(c, "huge.toml", None, 50 << 20)
+        c.set_gui("k_t (vortex)", 0.125)  # after the parts: every part has been handled
+        t0 = time.monotonic()
+        while "over the" not in sb.state.message and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        assert "huge.toml" in sb.state.message and "1.0 MB limit" in sb.state.message
+        client = next(cl for cid, cl in server.server.get_clients().items()
+                      if server.sandboxes.get(cid) is sb)
+        assert client.gui._current_file_upload_states == {}  # nothing buffered
+        assert _peak_rss_bytes() - peak < 30 << 20  # the 50 MB never sat in memory
+        assert sb.state.scene.name == scene.name
+    finally:
+        c.close()
+
+
+def test_a_small_upload_still_loads(server: SandboxServer) -> None:
+    from qhcore.scene import STATIC_SCENES_DIR
+
+    text = (STATIC_SCENES_DIR / "rankine_oval.toml").read_bytes()
+    assert len(text) < MAX_UPLOAD_BYTES
+    c = WireClient(server.url)
+    try:
+        sb = _connected(server, c)
+        _upload(c, "oval.toml", text, len(text))
+        t0 = time.monotonic()
+        while sb.state.scene_key != "upload: oval.toml" and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        assert sb.state.scene_key == "upload: oval.toml"
+    finally:
+        c.close()
+
+
+def test_dropdown_values_are_only_the_offered_options(server: SandboxServer,
+                                                      tmp_path: Any) -> None:
+    """A hand-made message could name any file on the server as 'the scene'."""
+    secret = tmp_path / "teacher_notes.toml"
+    secret.write_text('name = "secret"\nbounds = [[0, 0], [1, 1]]\n')
+    c = WireClient(server.url)
+    try:
+        sb = _connected(server, c)
+        before = sb.state.scene
+        c.set_gui("Scene", str(secret))
+        c.set_gui("Surface", "<script>")
+        t0 = time.monotonic()
+        while "not one of its options" not in sb.state.message and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        assert sb.state.scene is before and sb.state.view.surface == "phi"
+    finally:
+        c.close()
