@@ -157,6 +157,21 @@ class Robot(_Frozen):
     """Steering-rate limit |w|, degrees/s."""
     steer_gain: Positive = 4.0
     """Car controller: steering-angle servo gain, 1/s (w = gain * (phi_ref - phi), clipped)."""
+    front_overhang: NonNegative | None = None
+    """Car body: length in front of the front axle, units. None: 0.15 * wheelbase."""
+    rear_overhang: NonNegative | None = None
+    """Car body: length behind the rear axle, units. None: 0.15 * wheelbase."""
+    body_width: Positive | None = None
+    """Car body width, units. None: 0.8 * track."""
+    wheel_width: Positive | None = None
+    """Car tyre width, units (a wheel is 2 * wheel_radius long). None: 0.4 * wheel_radius."""
+    max_accel: Positive | None = None
+    """Limit on speed changes, units/s^2 (holonomic: |dv/dt|; car: |d(r w_r)/dt|).
+
+    None: no limit (the paper's kinematic eq. 6: the speed follows the command at once)."""
+    sensor_noise: NonNegative = 0.0
+    """Standard deviation of the Gaussian noise on each sensed obstacle and human position
+    (per coordinate, drawn anew every step), units. 0: exact sensing."""
     search_point: Vec2 | None = None
     """Human runs: where the robot drives before it first sees the human, units.
 
@@ -224,6 +239,8 @@ class Simulation(_Frozen):
     """Simulated time, s."""
     dt: Positive = 0.01
     """Fixed step, s."""
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    """Seed of the sensor-noise generator (``robot.sensor_noise``); ``--seed`` overrides it."""
 
 
 class Scene(_Frozen):

@@ -26,8 +26,11 @@ Outcomes (DESIGN.md contract): ``reached_goal`` = inside the goal radius and slo
 it and slow); ``stuck`` = slower than 1 % of max_speed for 2 s while not at the goal (in
 human runs, waiting within follow_distance of the human or of its last seen position is not
 being stuck); ``collision`` = the footprint (holonomic: a circle of ``robot.radius``; car:
-circles of radius d/2 from front to rear axle) touches an obstacle (circle or square) or the
-human's body; a start inside an obstacle is a collision at t = 0; ``timeout`` (set by
+its body and wheels as rectangles, :func:`qhcore.robots.car_footprint`) overlaps an
+obstacle (circle or square: exact signed distances) or the human's body (the human's
+``radius`` round its centre); a start inside an obstacle is a collision at t = 0. The
+distances to the human that a run reports (and the follow band) are from the robot's body
+(:func:`body_distance`). ``timeout`` (set by
 :func:`simulate` / :func:`basin_map` at the end). :func:`simulate` stops at reached_goal
 or collision but runs on after stuck (latched with its time), so the final position is
 where the robot is caught.
@@ -40,7 +43,18 @@ Per step (explicit, deterministic): sense -> command -> move robots -> walk huma
 The command is the field at the robot's point with each obstacle weighted by its sensor
 weight (:func:`qhcore.robots.sensor_weight`), plus in human runs the human's terms
 (:mod:`qhcore.human`) instead of the goal, capped at max_speed. The holonomic robot moves
-with it (Euler); the car turns it into (w_r, w) with :func:`qhcore.robots.car_controller`.
+with it (Euler; with ``max_accel`` its velocity changes by at most ``max_accel dt`` a
+step); the car turns it into (w_r, w) with :func:`qhcore.robots.car_controller`. A car in
+reverse takes the obstacle terms at its rear bumper (:func:`leading_point`; see
+:mod:`qhcore.robots`).
+
+Sensor noise (``robot.sensor_noise`` > 0): each step every robot senses each obstacle and
+the human at its true position plus a Gaussian offset (:func:`qhcore.robots.sensor_noise`,
+keyed by ``(World.seed, SimState.robot_id)``, counter ``SimState.step_index``). The offsets
+move the obstacles' terms and sensor weights and the human's terms (and its last seen
+position); detection (the range) and every collision and distance use true positions.
+Robot i's noise is the same whichever robots run with it and however a basin map is
+chunked; with ``sensor_noise = 0`` nothing is drawn and runs are as before.
 
 >>> from qhcore.scene import resolve_scene
 >>> w = build_world(resolve_scene("fig4_holonomic_go_round"))
@@ -78,8 +92,12 @@ __all__ = [
     "SimState",
     "World",
     "basin_map",
+    "body_distance",
     "build_world",
+    "clearance",
+    "footprint_distance",
     "initial_state",
+    "leading_point",
     "place_human",
     "place_robot",
     "robot_command",
@@ -131,6 +149,12 @@ class World:
     """Centre of the patrol circle before the human is first seen, units."""
     search_radius: float = 1.0
     """Radius of that circle, units."""
+    max_accel: float | None = None
+    """Holonomic robot: limit on |dv/dt|, units/s^2 (None: none; the car's is in ``car``)."""
+    sensor_noise: float = 0.0
+    """Standard deviation of the noise on sensed obstacle and human positions, units."""
+    seed: int = 0
+    """Seed of the sensor noise (:func:`qhcore.robots.sensor_noise`)."""
 
     def with_(self, **changes: Any) -> World:
         """A copy with some attributes changed; ``k_t=`` changes the field's vortex gain."""
@@ -147,6 +171,11 @@ class World:
                                 circulation=np.zeros(0), radii=np.zeros(0),
                                 square=np.zeros(0, bool))
 
+    @cached_property
+    def obstacle_field(self) -> CompiledField:
+        """The field of the obstacles alone (no goal, no uniform flow)."""
+        return self.field.with_(goal=None, uniform=(0.0, 0.0))
+
     @property
     def goal(self) -> tuple[float, float] | None:
         return self.field.goal
@@ -157,8 +186,9 @@ class World:
         return None if self.car is None else self.car.r_min
 
 
-def build_world(scene: Scene, *, k_t: float | None = None) -> World:
-    """The :class:`World` of a scene with a robot; ``k_t`` overrides ``scene.field.k_t``."""
+def build_world(scene: Scene, *, k_t: float | None = None, seed: int | None = None) -> World:
+    """The :class:`World` of a scene with a robot; ``k_t`` overrides ``scene.field.k_t`` and
+    ``seed`` the scene's ``simulation.seed`` (the sensor noise's)."""
     robot = scene.robot
     if robot is None:
         raise ValueError("robot: the scene has no [robot] to simulate")
@@ -182,6 +212,9 @@ def build_world(scene: Scene, *, k_t: float | None = None) -> World:
         search_radius=(1.5 * rb.full_lock_radius(robot.wheelbase or 1.0, robot.max_steer_rad)
                        if robot.model == "car" else 0.5 * rng if math.isfinite(rng)
                        else 0.1 * scene.extent),
+        max_accel=robot.max_accel, sensor_noise=robot.sensor_noise,
+        seed=int(seed if seed is not None else scene.simulation.seed if scene.simulation
+                 else 0),
     )
 
 
@@ -223,6 +256,11 @@ class SimState:
     band_time: FloatArray = field(default_factory=lambda: np.zeros(0))
     """(M,) s with safety_distance <= distance <= follow_distance."""
     human_collisions: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    robot_id: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    """(M,) each robot's id (its index in :func:`initial_state`): keys its sensor noise,
+    so a robot's run does not depend on the others stepped with it."""
+    step_index: int = 0
+    """Steps taken since the start: the sensor noise's counter."""
 
     @property
     def n(self) -> int:
@@ -258,7 +296,7 @@ def initial_state(world: World, starts: ArrayLike | None = None,
         seen=np.zeros(m, bool), detected=np.zeros(m, bool), last_seen=np.zeros((m, 2)),
         first_seen_time=np.full(m, np.nan), distance_min=np.full(m, np.inf),
         distance_max=np.zeros(m), band_time=np.zeros(m),
-        human_collisions=np.zeros(m, np.int64),
+        human_collisions=np.zeros(m, np.int64), robot_id=np.arange(m, dtype=np.int64),
     )
     # A start that already overlaps an obstacle is a collision at t = 0.
     gap = _clearance(world, pose)
@@ -268,22 +306,81 @@ def initial_state(world: World, starts: ArrayLike | None = None,
                    outcome_time=np.where(hit, 0.0, np.nan))
 
 
-def _footprint(world: World, pose: FloatArray) -> tuple[FloatArray, float]:
-    """Footprint circle centres (M, K, 2) and their radius, units."""
+def footprint_distance(world: World, pose: FloatArray) -> FloatArray:
+    """(M, K, N) exact signed distance from each part of each robot's footprint to each
+    obstacle body, units (negative: overlap). Car: body and wheels
+    (:func:`qhcore.robots.car_footprint`); holonomic: a circle of ``robot_radius``."""
+    f = world.field
     if world.car is not None:
-        return rb.car_footprint(pose, world.car), world.car.footprint_radius
-    return pose[:, None, :2], world.robot_radius
+        return rb.footprint_distance(rb.car_footprint(pose, world.car), f.centres, f.radii,
+                                     f.square)
+    d = rb.surface_distance(f.centres, f.radii, f.square, pose[:, None, :2])
+    return d - world.robot_radius
 
 
-def _clearance(world: World, pose: FloatArray,
-               footprint: tuple[FloatArray, float] | None = None) -> FloatArray:
-    """(M,) smallest gap between the footprint and any obstacle surface, units."""
+def clearance(world: World, pose: ArrayLike) -> FloatArray:
+    """(M,) smallest gap between each robot's footprint and any obstacle, units (negative:
+    they overlap, a collision; +inf with no obstacle)."""
+    pose = np.asarray(pose, dtype=np.float64).reshape(-1, 4)
     if world.field.n_obstacles == 0:
         return np.full(pose.shape[0], np.inf)
-    centres, radius = _footprint(world, pose) if footprint is None else footprint
+    return footprint_distance(world, pose).min(axis=(1, 2))
+
+
+_clearance = clearance
+
+
+def body_distance(world: World, pose: ArrayLike, point: ArrayLike) -> FloatArray:
+    """(M,) distance from each robot's body to ``point`` (2,) or (M, 2), units (negative
+    inside it): the car's nearest rectangle (body or wheel), the holonomic robot's circle."""
+    pose = np.asarray(pose, dtype=np.float64).reshape(-1, 4)
+    pt = np.broadcast_to(np.asarray(point, dtype=np.float64), (pose.shape[0], 2))
+    if world.car is not None:
+        rects = rb.car_footprint(pose, world.car)
+        dx = pt[:, None, 0] - rects.centre[..., 0]  # (M, K)
+        dy = pt[:, None, 1] - rects.centre[..., 1]
+        ux, uy = rects.axis[..., 0], rects.axis[..., 1]
+        a = np.abs(dx * ux + dy * uy) - rects.half[:, 0]
+        b = np.abs(dy * ux - dx * uy) - rects.half[:, 1]
+        sdf = np.hypot(np.maximum(a, 0.0), np.maximum(b, 0.0)) + np.minimum(
+            np.maximum(a, b), 0.0)
+        return sdf.min(axis=1)
+    return np.hypot(pose[:, 0] - pt[:, 0], pose[:, 1] - pt[:, 1]) - world.robot_radius
+
+
+def leading_point(world: World, pose: FloatArray, gear: FloatArray) -> FloatArray:
+    """(M, 2) where the obstacle terms of each robot's command are evaluated: the
+    reference point, except for a car in reverse (gear < 0): its rear bumper (centre of the
+    body's rear edge), so the end that leads keeps the field's safety margin."""
+    p = pose[:, :2]
+    if world.car is None or not (gear < 0).any():
+        return p
+    back = world.car.rear_bumper
+    rear = p - back * np.stack((np.cos(pose[:, 2]), np.sin(pose[:, 2])), axis=-1)
+    return np.where((gear < 0)[:, None], rear, p)
+
+
+def _obstacle_terms(world: World, p: FloatArray, offsets: FloatArray | None) -> FloatArray:
+    """(M, 2) the sensed obstacle terms at points p (M, 2), each robot seeing obstacle i at
+    ``centre_i + offsets[m, i]`` (offsets (M, N, 2) or None): sensor weights from the surface
+    distance to the sensed body, then eq. 2. With no offsets this equals
+    ``velocity(world.obstacle_field, p, obstacle_weight=w)``."""
     f = world.field
-    d = rb.surface_distance(f.centres, f.radii, f.square, centres)  # (M, K, N)
-    return d.min(axis=(1, 2)) - radius
+    rel = p[:, None, :] - f.centres  # (M, N, 2)
+    if offsets is not None:
+        rel = rel - offsets
+    ax, ay = np.abs(rel[..., 0]), np.abs(rel[..., 1])
+    circ = np.sqrt(ax * ax + ay * ay) - f.radii
+    if f.square.any():
+        ox, oy = np.maximum(ax - f.radii, 0.0), np.maximum(ay - f.radii, 0.0)
+        sq = np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(ax, ay) - f.radii, 0.0)
+        circ = np.where(f.square, sq, circ)
+    w = rb.sensor_weight(circ, world.sensor_range, world.sensor_fade)
+    dx, dy = rel[..., 0], rel[..., 1]
+    inv = w / np.maximum(dx * dx + dy * dy, f.core_radius**2)
+    c = f.k_t * f.circulation
+    return np.stack((((f.q * dx - c * dy) * inv).sum(-1), ((f.q * dy + c * dx) * inv).sum(-1)),
+                    axis=-1)
 
 
 def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
@@ -301,49 +398,109 @@ def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
                     ).astype(np.float64, copy=False)
 
 
-def _human_terms(world: World, state: SimState) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Human role / last-seen / search command (M, 2) and which robots detect it now."""
+def _noise(world: World, state: SimState) -> FloatArray | None:
+    """(M, N + 1, 2) this step's sensing offsets (obstacles, then the human), or None."""
+    if world.sensor_noise <= 0:
+        return None
+    return rb.sensor_noise(world.seed, state.robot_id, state.step_index,
+                           world.field.n_obstacles + 1, world.sensor_noise)
+
+
+def _human_terms(world: World, state: SimState, sensed: FloatArray | None = None
+                 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """Human role / last-seen / search command (M, 2), which robots detect it now, and
+    where each robot senses it (M, 2): the true position plus ``sensed`` noise (M, 2)."""
     assert world.human is not None and state.human is not None
     p = state.position
     h = state.human.position
     dist = np.hypot(p[:, 0] - h[0], p[:, 1] - h[1])
     detected = dist <= world.sensor_range
-    follow = hm.human_command(world.human, p, h, state.human.velocity)
+    h_seen = np.broadcast_to(h, p.shape) if sensed is None else h + sensed
+    follow = hm.human_command(world.human, p, h_seen, state.human.velocity)
     goto = hm.goto_command(world.human, p, state.last_seen)
     search = hm.search_command(p, world.search_point, world.search_radius, world.max_speed)
     lost = np.where(state.seen[:, None], goto, search)
-    return np.where(detected[:, None], follow, lost), detected
+    return np.where(detected[:, None], follow, lost), detected, h_seen
+
+
+@dataclass(frozen=True, eq=False)
+class _Command:
+    u: FloatArray
+    """(M, 2) the command each robot follows, capped at max_speed."""
+    gear_u: FloatArray
+    """(M, 2) the command at the reference point (the car's gear is chosen from it)."""
+    gear: FloatArray
+    """(M,) the gear for this step."""
+    detected: NDArray[np.bool_]
+    h_seen: FloatArray | None
+
+
+def _command(world: World, state: SimState) -> _Command:
+    """This step's command. The obstacle and goal terms at the reference point (with this
+    step's sensor noise) give the gear; a car in reverse then follows the command with its
+    obstacle terms taken at its rear bumper (:func:`leading_point`), the rest unchanged."""
+    p = state.position
+    noise = _noise(world, state)
+    obstacle_noise = None if noise is None else noise[:, :-1]
+    if noise is None:
+        u = sensed_velocity(world, p)  # the plain field (also what sensed.py analyses)
+    elif world.field.n_obstacles:
+        u = _obstacle_terms(world, p, obstacle_noise) + velocity(world.goal_field, p)
+    else:
+        u = velocity(world.field, p).astype(np.float64, copy=False)
+    detected, h_seen = state.detected, None
+    hterm = None
+    if world.human is not None and state.human is not None:
+        hterm, detected, h_seen = _human_terms(world, state,
+                                               None if noise is None else noise[:, -1])
+        u = u + hterm
+    u = rb.cap_speed(u, world.max_speed)
+    gear_u = u
+    gear = state.gear
+    if world.car is not None:
+        gear = rb.car_gear(state.pose, state.gear, u)
+        back = np.flatnonzero(gear < 0)
+        if back.size and world.field.n_obstacles:
+            pose = state.pose[back]
+            lead = leading_point(world, pose, gear[back])
+            ub = _obstacle_terms(world, lead, None if obstacle_noise is None
+                                 else obstacle_noise[back])
+            ub = ub + velocity(world.goal_field, pose[:, :2])
+            if hterm is not None:
+                ub = ub + hterm[back]
+            u = u.copy()
+            u[back] = rb.cap_speed(ub, world.max_speed)
+    return _Command(u=u, gear_u=gear_u, gear=gear, detected=detected, h_seen=h_seen)
 
 
 def robot_command(world: World, state: SimState) -> FloatArray:
-    """(M, 2) command each robot sees now (sensed obstacles + goal or human), capped at
+    """(M, 2) command each robot follows now (sensed obstacles + goal or human), capped at
     max_speed, units/s."""
-    u = sensed_velocity(world, state.position)
-    if world.human is not None and state.human is not None:
-        u = u + _human_terms(world, state)[0]
-    return rb.cap_speed(u, world.max_speed)
+    return _command(world, state).u
 
 
 def step(world: World, state: SimState, dt: float) -> SimState:
     """The state ``dt`` s later (one explicit fixed step); see the module docstring."""
     p = state.position
-    u = sensed_velocity(world, p)
-    detected = state.detected
-    if world.human is not None and state.human is not None:
-        hterm, detected = _human_terms(world, state)
-        u = u + hterm
-    u = rb.cap_speed(u, world.max_speed)
+    cmd = _command(world, state)
+    detected, h_seen = cmd.detected, cmd.h_seen
     crashed = state.outcome == COLLISION
-    u = np.where(crashed[:, None], 0.0, u)
+    u = np.where(crashed[:, None], 0.0, cmd.u)
 
     if world.car is not None:
-        w_r, w, gear = rb.car_controller(state.pose, state.gear, u, world.car, dt)
+        w_r, w, gear = rb.car_controller(state.pose, state.gear, u, world.car, dt,
+                                         speed=state.inputs[:, 0] * world.car.wheel_radius,
+                                         gear_command=cmd.gear_u)
         w_r = np.where(crashed, 0.0, w_r)
         w = np.where(crashed, 0.0, w)
         pose = rb.car_advance(state.pose, w_r, w, world.car, dt)
         inputs = np.stack((w_r, w), axis=-1)
     else:
         gear = state.gear
+        if world.max_accel is not None:
+            # |dv/dt| <= max_accel: the change of velocity is capped at max_accel dt.
+            u = state.velocity + rb.cap_speed(u - state.velocity, world.max_accel * dt)
+            u = np.where(crashed[:, None], 0.0, u)
         pose = state.pose.copy()
         pose[:, :2] = p + u * dt
         moving = np.hypot(u[:, 0], u[:, 1]) > 1e-12
@@ -357,23 +514,20 @@ def step(world: World, state: SimState, dt: float) -> SimState:
     first_seen, dmin, dmax = state.first_seen_time, state.distance_min, state.distance_max
     band_time, h_hits = state.band_time, state.human_collisions
     hit_human = np.zeros(state.n, bool)
-    footprint = _footprint(world, pose)
     if world.human is not None and human is not None:
         hp = world.human
-        h_now = human.position
+        assert h_seen is not None
         first_seen = np.where(detected & ~seen, state.t, first_seen)
         seen = seen | detected
-        last_seen = np.where(detected[:, None], h_now, last_seen)
+        last_seen = np.where(detected[:, None], h_seen, last_seen)
         human = hm.walk(hp, human, dt)
-        dist = np.hypot(pose[:, 0] - human.position[0], pose[:, 1] - human.position[1])
+        # Distances to the human are from the robot's body (the car's rectangles).
+        dist = body_distance(world, pose, human.position)
         dmin = np.where(seen, np.minimum(dmin, dist), dmin)
         dmax = np.where(seen, np.maximum(dmax, dist), dmax)
         in_band = (dist >= hp.safety_distance) & (dist <= hp.follow_distance)
         band_time = band_time + np.where(seen & in_band, dt, 0.0)
-        centres, radius = footprint
-        gap = np.hypot(centres[..., 0] - human.position[0],
-                       centres[..., 1] - human.position[1]).min(axis=1)
-        hit_human = gap < radius + hp.radius
+        hit_human = dist < hp.radius
         h_hits = h_hits + (hit_human & ~crashed)
         at_goal = (detected & (dist <= hp.follow_distance)) & human.finished(hp)
     elif world.goal is not None and world.goal_radius is not None:
@@ -382,7 +536,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
     else:
         at_goal = np.zeros(state.n, bool)
 
-    gap_ob = _clearance(world, pose, footprint)
+    gap_ob = clearance(world, pose)
     min_clear = np.minimum(state.min_clearance, gap_ob)
     collided = crashed | (gap_ob < 0) | hit_human
     speed = np.hypot(vel[:, 0], vel[:, 1])
@@ -405,7 +559,8 @@ def step(world: World, state: SimState, dt: float) -> SimState:
         outcome_time=np.where(new, t, state.outcome_time), min_clearance=min_clear,
         human=human, seen=seen, detected=detected, last_seen=last_seen,
         first_seen_time=first_seen, distance_min=dmin, distance_max=dmax,
-        band_time=band_time, human_collisions=h_hits,
+        band_time=band_time, human_collisions=h_hits, robot_id=state.robot_id,
+        step_index=state.step_index + 1,
     )
 
 
@@ -440,7 +595,7 @@ def select(state: SimState, index: NDArray[np.intp]) -> SimState:
     for name in ("pose", "velocity", "gear", "inputs", "status", "slow_time", "outcome",
                  "outcome_time", "min_clearance", "seen", "detected", "last_seen",
                  "first_seen_time", "distance_min", "distance_max", "band_time",
-                 "human_collisions"):
+                 "human_collisions", "robot_id"):
         out[name] = getattr(state, name)[index]
     return replace(state, **out)
 

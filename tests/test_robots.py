@@ -210,10 +210,114 @@ def test_reversing_towards_a_point_behind_is_stable() -> None:
     assert abs(rb.wrap_angle(pose[0, 2])) < math.radians(45), "still facing away: it backed up"
 
 
-def test_footprint_covers_the_body() -> None:
+# --- the car's footprint: body and wheels as rectangles, exact distances --------------------
+
+def test_default_footprint_is_the_drawn_car() -> None:
+    """Defaults = app/sandbox/draw.py's car: body 1.3 l x 0.8 d centred 0.5 l behind the
+    front-wheel centre; wheels 2 r x 0.4 r at (0, +-d/2) and (-l, +-d/2); front ones steered."""
+    p = _car()  # l = 5, d = 2, r = 0.4
+    phi = 0.3
+    rects = rb.car_footprint(np.array([[10.0, 1.0, math.pi / 2, phi]]), p)
+    assert rects.centre.shape == (1, 5, 2) and rects.half.shape == (5, 2)
+    np.testing.assert_allclose(rects.half, [[3.25, 0.8]] + [[0.4, 0.08]] * 4)
+    # Heading +y: car frame (x fwd, y left) -> world (-y_car, x_car) + (10, 1).
+    np.testing.assert_allclose(rects.centre[0], [[10.0, -1.5], [9.0, 1.0], [11.0, 1.0],
+                                                 [9.0, -4.0], [11.0, -4.0]], atol=1e-12)
+    ang = np.arctan2(rects.axis[0, :, 1], rects.axis[0, :, 0])
+    np.testing.assert_allclose(ang, [math.pi / 2, math.pi / 2 + phi, math.pi / 2 + phi,
+                                     math.pi / 2, math.pi / 2])
+    # Bumpers 0.15 l beyond each axle.
+    corners = rects.corners[0, 0]
+    assert corners[:, 1].max() == pytest.approx(1.0 + 0.75)
+    assert corners[:, 1].min() == pytest.approx(1.0 - 5.75)
+    assert p.rear_bumper == pytest.approx(5.75)
+    # Keys override the defaults.
+    q = _car(front_overhang=1.0, rear_overhang=0.0, body_width=1.0, wheel_width=0.3)
+    c, size = rb.car_local_rects(q)
+    np.testing.assert_allclose(c[0], [-2.0, 0.0])
+    np.testing.assert_allclose(size[0], [6.0, 1.0])
+    np.testing.assert_allclose(size[1], [0.8, 0.3])
+
+
+def _rect(cx: float, cy: float, ang: float, hl: float, hw: float) -> rb.Rects:
+    return rb.Rects(centre=np.array([[[cx, cy]]]),
+                    axis=np.array([[[math.cos(ang), math.sin(ang)]]]), half=np.array([[hl, hw]]))
+
+
+def test_rectangle_distances_closed_form() -> None:
+    s2 = math.sqrt(2.0)
+    r = _rect(0.0, 0.0, 0.0, 1.0, 0.5)
+    # Circles: off a side, off a corner, overlapping a side.
+    d = rb.footprint_distance(r, [[3.0, 0.0], [2.0, 2.0], [0.0, 0.7]], [0.5, 0.5, 0.3],
+                              [False, False, False])[0, 0]
+    np.testing.assert_allclose(d, [1.5, math.hypot(1.0, 1.5) - 0.5, -0.1], atol=1e-12)
+    # Squares (axis-aligned, half side 1 at the origin) against rectangles:
+    sq = ([[0.0, 0.0]], [1.0])
+    # side to side, apart and overlapping (penetration 0.2 along x)
+    assert rb.rect_square_distance(_rect(3.0, 0.0, 0.0, 1.0, 0.5), *sq)[0, 0, 0] == (
+        pytest.approx(1.0))
+    assert rb.rect_square_distance(_rect(1.8, 0.3, 0.0, 1.0, 0.5), *sq)[0, 0, 0] == (
+        pytest.approx(-0.2))
+    # a corner of the rectangle (turned 45 deg) to the square's side: 2 - 1.5 / sqrt(2)
+    assert rb.rect_square_distance(_rect(3.0, 0.0, math.pi / 4, 1.0, 0.5), *sq)[0, 0, 0] == (
+        pytest.approx(2.0 - 1.5 / s2))
+    # the square's corner (1, 1) to the rectangle's long side (across the diagonal)
+    d = rb.rect_square_distance(_rect(2.0, 2.0, 3 * math.pi / 4, 2.0, 0.25), *sq)[0, 0, 0]
+    assert d == pytest.approx(s2 * (2.0 - 1.0) - 0.25)
+    # corner to corner, both axis-aligned, apart diagonally
+    d = rb.rect_square_distance(_rect(1.0 + 1.0 + 0.3, 1.0 + 0.5 + 0.4, 0.0, 1.0, 0.5), *sq)
+    assert d[0, 0, 0] == pytest.approx(0.5)
+    # a square deep inside a long rectangle: it must move 1 + 0.5 sideways (or 3 along)
+    d = rb.rect_square_distance(_rect(0.0, 0.0, 0.0, 4.0, 0.5), [[0.5, 0.0]], [0.2])
+    assert d[0, 0, 0] == pytest.approx(-(0.5 + 0.2))
+    # a point inside: minus the depth to the nearest side
+    assert rb.rect_point_distance(r, [[0.9, 0.1]])[0, 0, 0] == pytest.approx(-0.1)
+
+
+def _polygon_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Brute force: the gap between two polygons (corners (4, 2)) from densely sampled
+    boundaries (only used for shapes that are apart)."""
+    t = np.linspace(0.0, 1.0, 400, endpoint=False)[:, None]
+
+    def boundary(c: np.ndarray) -> np.ndarray:
+        return np.concatenate([c[i] + t * (c[(i + 1) % 4] - c[i]) for i in range(4)])
+
+    pa, pb = boundary(a), boundary(b)
+    return float(np.sqrt(((pa[:, None, :] - pb[None, :, :]) ** 2).sum(-1)).min())
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-4, 4), st.floats(-4, 4), st.floats(-math.pi, math.pi), st.floats(0.1, 2),
+       st.floats(0.05, 1), st.floats(0.1, 1.5))
+def test_rectangle_square_distance_matches_sampled_boundaries(
+        x: float, y: float, ang: float, hl: float, hw: float, hs: float) -> None:
+    r = _rect(x, y, ang, hl, hw)
+    d = float(rb.rect_square_distance(r, [[0.0, 0.0]], [hs])[0, 0, 0])
+    square = hs * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    if d > 0:
+        assert d == pytest.approx(_polygon_distance(r.corners[0, 0], square), abs=2e-2 * hs)
+    else:
+        # Overlapping: moving the square by -d (plus a hair) along the best axis separates
+        # them, moving it by less than -d along any of the four axes does not.
+        u = r.axis[0, 0]
+        axes = [u, np.array([-u[1], u[0]]), np.array([1.0, 0.0]), np.array([0.0, 1.0])]
+        def apart(shift: np.ndarray) -> bool:
+            return float(rb.rect_square_distance(r, [shift], [hs])[0, 0, 0]) > 0
+        assert any(apart(sgn * (-d + 1e-6) * ax) for ax in axes for sgn in (1, -1))
+        if -d > 1e-6:
+            assert not any(apart(sgn * (-d * 0.999) * ax) for ax in axes for sgn in (1, -1))
+
+
+def test_footprint_distance_is_vectorised_over_robots_parts_and_obstacles() -> None:
     p = _car()
-    fp = rb.car_footprint(np.array([[10.0, 0.0, 0.0, 0.0]]), p)
-    assert fp.shape[0] == 1 and fp.shape[2] == 2
-    np.testing.assert_allclose(fp[0, 0], [10.0, 0.0])
-    np.testing.assert_allclose(fp[0, -1], [5.0, 0.0])
-    assert np.diff(fp[0, :, 0]).max() <= -0.0 and np.abs(np.diff(fp[0, :, 0])).max() <= 1.0
+    poses = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 2.0, 0.5, 0.2], [-3.0, 1.0, 2.0, -0.2]])
+    centres = np.array([[4.0, 0.0], [-8.0, 1.0], [0.0, 3.0]])
+    radii, square = np.array([0.5, 1.0, 0.3]), np.array([False, True, True])
+    d = rb.footprint_distance(rb.car_footprint(poses, p), centres, radii, square)
+    assert d.shape == (3, 5, 3)
+    for m in range(3):
+        one = rb.car_footprint(poses[m:m + 1], p)
+        for n in range(3):
+            np.testing.assert_array_equal(
+                d[m, :, n], rb.footprint_distance(one, centres[n:n + 1], radii[n:n + 1],
+                                                  square[n:n + 1])[0, :, 0])

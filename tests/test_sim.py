@@ -161,8 +161,13 @@ def test_car_follows_the_human_past_the_block(fig6: tuple[sim.World, sim.RunResu
     assert out["collisions"] == 0 and h["collisions"] == 0 and out["min_clearance"] > 1.0
     # First seen after searching, at the edge of the sensor range.
     assert h["first_detection_time"] > 5.0
-    assert h["max_distance"] == pytest.approx(world.sensor_range, abs=0.1)
-    # Inside the follow band most of the time after detection (measured: 0.974).
+    # (distances are from the car's body: the human is first seen 18.5 m from the
+    # front-wheel centre, so at most that far from the body and at least 18.5 - l - rear)
+    assert world.car is not None
+    assert world.sensor_range - world.car.rear_bumper < h["max_distance"] <= (
+        world.sensor_range + 0.1)
+    # Inside the follow band most of the time after detection (measured: 0.967 with the
+    # distances from the car's body; 0.974 from its front-wheel centre).
     assert h["band_fraction"] >= 0.9
     assert h["min_distance"] > 0.8 * h["safety_distance"]
     assert out["r_min"] == pytest.approx(18.5)
@@ -256,7 +261,9 @@ def test_a_car_footprint_collides_with_a_square() -> None:
     world = sim.build_world(parse_scene(_point_scene("square", **car)))
     out = sim.summary(world, sim.simulate(world, 10.0, 0.01).final)
     assert out["outcome"] == "collision"
-    assert out["final_position"][1] == pytest.approx(-0.4, abs=0.02)
+    # Stopped when its front bumper (0.15 l = 0.045 ahead of the front axle) met the face
+    # at y = -0.3.
+    assert out["final_position"][1] == pytest.approx(-0.345, abs=0.011)
 
 
 def test_a_start_inside_an_obstacle_is_a_collision_at_t0() -> None:
@@ -336,10 +343,138 @@ def test_random_scenes_never_nan_and_never_inside_without_collision(
         state = sim.step(world, state, 0.02)
         assert np.all(np.isfinite(state.pose)) and np.all(np.isfinite(state.velocity))
         if f.n_obstacles:
-            pts = (rb.car_footprint(state.pose, world.car) if world.car is not None
-                   else state.pose[:, None, :2])
-            r_fp = world.car.footprint_radius if world.car is not None else 0.05
-            gap = rb.surface_distance(f.centres, f.radii, f.square, pts).min() - r_fp
+            if world.car is not None:
+                gap = rb.footprint_distance(rb.car_footprint(state.pose, world.car),
+                                            f.centres, f.radii, f.square).min()
+            else:
+                gap = rb.surface_distance(f.centres, f.radii, f.square,
+                                          state.pose[:, :2]).min() - 0.05
             if gap < 0:
                 assert state.outcome[0] == sim.COLLISION
         assert state.speed[0] <= world.max_speed * (1 + 1e-9)
+
+
+# --- the car's real body (issue 9 item 6) ----------------------------------------------------
+
+FIG6_CAR = dict(model="car", heading_deg=0.0, wheelbase=5.0, track=2.0, wheel_radius=0.4,
+                max_steer_deg=16.601549599020235, max_steer_rate_deg=30.0, max_speed=3.0)
+
+
+def _car_world(obstacles: list[dict[str, Any]], **robot: Any) -> sim.World:
+    """The fig6 car at the origin heading +x, among inert obstacles (q = 0, c = 0)."""
+    return sim.build_world(parse_scene({
+        "name": "car", "bounds": [[-20, -20], [20, 20]],
+        "obstacles": [{"q": 0.0, "circulation": 0.0, **o} for o in obstacles],
+        "robot": {"position": [0.0, 0.0], **FIG6_CAR, **robot}}))
+
+
+def test_a_reversing_car_whose_drawn_body_clears_by_0_2_reports_no_collision() -> None:
+    # Rear bumper at x = -(l + 0.15 l) = -5.75; a circle of radius 0.5 whose surface is
+    # 0.2 m behind it. The old footprint (circles of radius d/2 = 1 round the rear axle)
+    # reached x = -6 and reported a collision.
+    world = _car_world([{"position": [-6.45, 0.0], "radius": 0.5}])
+    s = replace(sim.initial_state(world), gear=np.array([-1.0]))
+    assert s.outcome[0] == sim.RUNNING
+    assert s.min_clearance[0] == pytest.approx(0.2, abs=1e-12)
+    for _ in range(10):
+        s = sim.step(world, s, 0.02)
+    assert s.outcome[0] == sim.RUNNING and s.min_clearance[0] == pytest.approx(0.2)
+    # A square 0.2 behind, and one 0.2 off the body's side (body 0.8 d = 1.6 wide).
+    sq = _car_world([{"position": [-7.45, 0.0], "radius": 1.5, "shape": "square"},
+                     {"position": [-2.5, 0.8 + 0.2 + 0.5], "radius": 0.5, "shape": "square"}])
+    np.testing.assert_allclose(sim.footprint_distance(sq, sim.initial_state(sq).pose).min(axis=1),
+                               [[0.2, 0.2]], atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["circle", "square"])
+def test_a_car_whose_wheel_overlaps_an_obstacle_reports_contact(shape: str) -> None:
+    # Front-left tyre: 0.8 long, 0.16 wide, centred at (0, 1): its outer edge at y = 1.08,
+    # beyond the old footprint's y = 1. An obstacle whose surface is at y = 1.05.
+    world = _car_world([{"position": [0.0, 1.1], "radius": 0.05, "shape": shape}])
+    s = sim.initial_state(world)
+    assert s.outcome[0] == sim.COLLISION and s.min_clearance[0] == pytest.approx(-0.03)
+    d = sim.footprint_distance(world, s.pose)[0, :, 0]
+    assert d.argmin() == rb.CAR_PARTS.index("front_left")
+    # The steered wheel: turned by 30 deg it reaches 0.4 sin 30 + 0.08 cos 30 past y = 1.
+    phi = math.radians(30.0)
+    # Its top corner (0.4 cos 30 - 0.08 sin 30, 1 + 0.4 sin 30 + 0.08 cos 30).
+    corner = (0.4 * math.cos(phi) - 0.08 * math.sin(phi),
+              1.0 + 0.4 * math.sin(phi) + 0.08 * math.cos(phi))
+    world = _car_world([{"position": [corner[0], corner[1] + 0.05 + 0.01], "radius": 0.05,
+                         "shape": shape}])
+    pose = np.array([[0.0, 0.0, 0.0, phi]])
+    assert sim.clearance(world, pose)[0] == pytest.approx(0.01, abs=1e-12)
+    assert sim.clearance(world, pose * [1, 1, 1, 0])[0] > 0.1
+
+
+def test_distances_to_the_human_are_from_the_car_body() -> None:
+    world = _towards_world()
+    pose = np.array([[0.0, 0.0, 0.0, 0.0]])
+    # Front bumper at x = 0.75, rear at -5.75, sides at +-0.8; tyres reach y = +-1.08.
+    pts = [(3.75, 0.0), (-8.75, 0.0), (-2.5, 4.0), (0.0, 5.08)]
+    got = [float(sim.body_distance(world, pose, q)[0]) for q in pts]
+    np.testing.assert_allclose(got, [3.0, 3.0, 3.2, 4.0], atol=1e-12)
+
+
+def test_a_reversing_car_keeps_its_margin_at_the_rear() -> None:
+    """The car backs away from a human walking at it towards an obstacle behind it: the
+    obstacle terms of its command are taken at its rear bumper, so it stops clear of it.
+    Taken at the front-wheel centre (5.75 m ahead of the rear), the same car backs into it."""
+    scene = resolve_scene("human_walks_back")
+    assert scene.human is not None
+    human = scene.human.model_copy(update={"position": (-22.0, 0.0),
+                                           "waypoints": ((-40.0, 0.0),)})
+    world = sim.build_world(scene.with_updates(human=human, obstacles=[
+        {"position": (-50.0, 0.5), "q": 5.0, "radius": 1.0, "circulation": 0.0}]))
+    res = sim.simulate(world, 60.0, 0.02)
+    out = sim.summary(world, res.final)
+    assert out["outcome"] == "reached_goal" and out["min_clearance"] > 0.2
+    gear_changes = 0
+    s = sim.initial_state(world)
+    for _ in range(1500):
+        nxt = sim.step(world, s, 0.02)
+        gear_changes += int(nxt.gear[0] != s.gear[0])
+        s = nxt
+    assert gear_changes <= 2, "the gear does not chatter"
+    # The rear bumper is where the obstacle terms act in reverse.
+    rev = replace(s, gear=np.array([-1.0]))
+    rear = sim.leading_point(world, rev.pose, rev.gear)[0]
+    np.testing.assert_allclose(rear, s.pose[0, :2] - 5.75 * np.array(
+        [math.cos(s.pose[0, 2]), math.sin(s.pose[0, 2])]))
+
+
+def test_a_reversing_car_backs_into_the_obstacle_when_only_its_front_is_protected(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    scene = resolve_scene("human_walks_back")
+    assert scene.human is not None
+    human = scene.human.model_copy(update={"position": (-22.0, 0.0),
+                                           "waypoints": ((-40.0, 0.0),)})
+    world = sim.build_world(scene.with_updates(human=human, obstacles=[
+        {"position": (-50.0, 0.5), "q": 5.0, "radius": 1.0, "circulation": 0.0}]))
+    monkeypatch.setattr(sim, "leading_point", lambda w, pose, gear: pose[:, :2])
+    assert sim.summary(world, sim.simulate(world, 60.0, 0.02).final)["outcome"] == "collision"
+
+
+@pytest.mark.parametrize("name", ["fig4_holonomic_go_round", "human_walks_back"])
+def test_max_accel_limits_speed_changes(name: str) -> None:
+    scene = resolve_scene(name)
+    assert scene.robot is not None
+    a = 0.2
+    world = sim.build_world(scene.with_updates(
+        robot=scene.robot.model_copy(update={"max_accel": a})))
+    dt = 0.02
+    res = sim.simulate(world, 40.0, dt, stop_when_done=False)
+    vel = np.diff(res.pose[:, :2], axis=0) / dt
+    if world.car is None:
+        acc = np.hypot(*np.diff(vel, axis=0).T) / dt  # |dv/dt| of the holonomic robot
+    else:
+        s, v = sim.initial_state(world), [0.0]
+        for _ in range(2000):
+            s = sim.step(world, s, dt)
+            v.append(float(s.inputs[0, 0]) * 0.4)  # signed speed r w_r
+        acc = np.abs(np.diff(v)) / dt
+        assert min(v) < -0.5, "it still reverses"
+    assert acc.max() <= a * (1 + 1e-9)
+    free = sim.build_world(scene)
+    vel0 = np.diff(sim.simulate(free, 40.0, dt, stop_when_done=False).pose[:, :2], axis=0) / dt
+    assert (np.hypot(*np.diff(vel0, axis=0).T) / dt).max() > 5 * a, "without it: jumps"

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from app.sandbox.analysis import CriticalPoint
 from app.sandbox.simulation import Pose
 from app.sandbox.surface import HeightMap, SurfaceMesh, colormap, surface_glb
+from qhcore import robots as rb
 from qhcore.field import CompiledField
 from qhcore.scene import Robot, Scene
 
@@ -350,20 +351,26 @@ def build_robot(api: viser.SceneApi, nodes: RobotNodes, robot: Robot | None,
                             color=(255, 255, 255), side="double")
         nodes.front_left = nodes.front_right = None
         return
-    # car: reference point (x, y) is the front-wheel centre (eq. 6); body extends backwards
-    l = float(robot.wheelbase or 1.0)
-    d = float(robot.track or 0.5)
-    wr = float(robot.wheel_radius or 0.1)
-    api.add_box("/robot/body", color=(60, 90, 255), dimensions=(1.3 * l, 0.8 * d, 0.3 * wr),
-                position=(-0.5 * l, 0.0, 1.2 * wr))
-    wheel = (2 * wr, 0.4 * wr, 2 * wr)
-    for name, x, y in (("rear_left", -l, d / 2), ("rear_right", -l, -d / 2)):
-        api.add_box(f"/robot/{name}", color=(20, 20, 20), dimensions=wheel,
+    # car: reference point (x, y) is the front-wheel centre (eq. 6); body extends backwards.
+    # The rectangles are the simulation's own footprint (qhcore.robots.car_local_rects).
+    params = rb.CarParams.from_robot(robot)
+    l, d, wr = params.wheelbase, params.track, params.wheel_radius
+    centres, sizes = rb.car_local_rects(params)
+    boxes = dict(zip(rb.CAR_PARTS, zip(centres.tolist(), sizes.tolist(), strict=True),
+                     strict=True))
+    (bx, by), (blen, bwid) = boxes["body"]
+    api.add_box("/robot/body", color=(60, 90, 255), dimensions=(blen, bwid, 0.3 * wr),
+                position=(bx, by, 1.2 * wr))
+    for name in ("rear_left", "rear_right"):
+        (x, y), (wl, ww) = boxes[name]
+        api.add_box(f"/robot/{name}", color=(20, 20, 20), dimensions=(wl, ww, 2 * wr),
                     position=(x, y, wr))
+    (x, y), (wl, ww) = boxes["front_left"]
     nodes.front_left = api.add_box("/robot/front_left", color=(20, 20, 20),
-                                   dimensions=wheel, position=(0.0, d / 2, wr))
+                                   dimensions=(wl, ww, 2 * wr), position=(x, y, wr))
+    (x, y), (wl, ww) = boxes["front_right"]
     nodes.front_right = api.add_box("/robot/front_right", color=(20, 20, 20),
-                                    dimensions=wheel, position=(0.0, -d / 2, wr))
+                                    dimensions=(wl, ww, 2 * wr), position=(x, y, wr))
     tri = np.array([[0.6 * l, 0, 1.5 * wr], [0.2 * l, 0.25 * d, 1.5 * wr],
                     [0.2 * l, -0.25 * d, 1.5 * wr]], dtype=np.float32)
     api.add_mesh_simple("/robot/arrow", tri, np.array([[0, 1, 2]], dtype=np.uint32),

@@ -39,6 +39,7 @@ from app.sandbox.surface import (
     grid_shape,
     local_surface,
 )
+from qhcore import robots as rb
 from qhcore.field import CompiledField, compile_field, sample_grid, singular_points
 from qhcore.scene import Robot, Scene
 
@@ -377,9 +378,10 @@ def _footprint(pose: Pose, robot: Robot | None, extent: float) -> np.ndarray:
     if robot is None:
         local = np.zeros((1, 2))
     elif robot.model == "car":
-        l, d = float(robot.wheelbase or 1.0), float(robot.track or 0.5)
-        local = np.array([[0, 0], [0, d / 2], [0, -d / 2], [-l, d / 2], [-l, -d / 2],
-                          [-1.15 * l, 0], [0.15 * l, 0]])
+        # The corners of the car's body and wheels (the simulation's footprint).
+        rects = rb.car_footprint(np.array([[pose.x, pose.y, pose.theta, pose.phi]]),
+                                 rb.CarParams.from_robot(robot))
+        return np.r_[[[pose.x, pose.y]], rects.corners.reshape(-1, 2)]
     else:
         r = max(robot.radius, 0.03 * extent)
         a = np.linspace(0, 2 * np.pi, 8, endpoint=False)
