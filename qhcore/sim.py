@@ -13,6 +13,7 @@ API (pure functions over frozen values; nothing is mutated, no module state)::
     res   = simulate(world, duration, dt)       # RunResult: final state, per-step trajectory
     bm    = basin_map(world, resolution, duration, dt, progress=None)  # BasinResult
     summary(world, state)                       # the contract's JSON dict for robot 0
+    kinds = stuck_kinds(world, state)           # saddle / trap / short_of_goal per robot
 
 ``SimState`` fields are arrays over robots: ``pose (M, 4)`` = (x, y, theta, phi) (the car's
 front-wheel centre, eq. 6), ``velocity (M, 2)``, ``speed (M,)``, ``gear (M,)``, ``inputs
@@ -76,6 +77,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qhcore import human as hm
 from qhcore import robots as rb
+from qhcore.critical import KINDS
 from qhcore.field import CompiledField, compile_field, velocity
 from qhcore.scene import Scene
 
@@ -86,10 +88,12 @@ __all__ = [
     "RUNNING",
     "STATUS_NAMES",
     "STUCK",
+    "STUCK_KIND_NAMES",
     "TIMEOUT",
     "BasinResult",
     "RunResult",
     "SimState",
+    "StuckKinds",
     "World",
     "basin_map",
     "body_distance",
@@ -105,6 +109,7 @@ __all__ = [
     "sensed_velocity",
     "simulate",
     "step",
+    "stuck_kinds",
     "summary",
 ]
 
@@ -701,6 +706,76 @@ def basin_map(world: World, resolution: int, duration: float, dt: float,
                        time=otime.reshape(resolution, resolution))
 
 
+STUCK_KIND_NAMES: tuple[str | None, ...] = (None, "saddle", "trap", "short_of_goal")
+"""Names of :attr:`StuckKinds.code` (0: not stuck, or no equilibrium found)."""
+NOT_STUCK, STUCK_SADDLE, STUCK_TRAP, STUCK_SHORT = 0, 1, 2, 3
+
+
+@dataclass(frozen=True, eq=False)
+class StuckKinds:
+    """Why each stuck robot is stuck (:func:`stuck_kinds`); arrays over robots (M,)."""
+
+    code: NDArray[np.int8]
+    """Index into :data:`STUCK_KIND_NAMES`."""
+    equilibrium: FloatArray
+    """(M, 2) the zero of the robot's field where it is caught, units (nan if none)."""
+    goal_miss: FloatArray
+    """(M,) that zero's distance from the goal, units (nan if none, or in human runs)."""
+
+    def names(self) -> list[str | None]:
+        return [STUCK_KIND_NAMES[c] for c in self.code.tolist()]
+
+
+def stuck_kinds(world: World, state: SimState) -> StuckKinds:
+    """What caught each robot whose outcome is "stuck", for M robots at once.
+
+    From where each one stands, Newton on the robot's own field
+    (:class:`qhcore.sensed.SensedField`, the human where it is now) finds the equilibrium
+    it has crept up to (all robots in one vectorised pass); its Jacobian gives the kind:
+
+    * ``"saddle"``: a saddle (det J < 0), the paper's unstable equilibrium;
+    * ``"short_of_goal"``: a stable node (or focus) that is the goal's own node, moved
+      beyond the goal radius by the obstacles in range. The goal's node is told from a
+      trap by continuation (:meth:`qhcore.sensed.SensedField.goal_node`): it is the zero
+      reached by following the goal-only field's node as the obstacle terms are scaled
+      from 0 to 1. Not in human runs (the goal is the human: a robot at the human's own
+      node is following, not stuck);
+    * ``"trap"``: any other stable node or focus (one the sensor range or the obstacles
+      make);
+    * code 0 (None) for robots that are not stuck, or stuck where no equilibrium is found
+      (e.g. chattering at a hard cut-off: its zero lies in the thin band, and is found
+      only when the robot sits on it).
+    """
+    m = state.n
+    code = np.zeros(m, np.int8)
+    eq = np.full((m, 2), np.nan)
+    miss = np.full(m, np.nan)
+    idx = np.flatnonzero(state.outcome == STUCK)
+    if idx.size == 0:
+        return StuckKinds(code=code, equilibrium=eq, goal_miss=miss)
+    from qhcore.sensed import SensedField  # here: qhcore.sensed imports this module
+
+    sf = SensedField.from_world(world, state.human)
+    pts, conv, kind = sf.equilibria_near(state.position[idx])
+    saddle = conv & (kind == KINDS.index("saddle"))
+    stable = conv & np.isin(kind, (KINDS.index("stable node"), KINDS.index("stable focus")))
+    sub = np.zeros(idx.size, np.int8)
+    sub[saddle] = STUCK_SADDLE
+    sub[stable] = STUCK_TRAP
+    if stable.any():
+        node = sf.goal_node()
+        if node is not None:
+            own = stable & (np.hypot(pts[:, 0] - node[0], pts[:, 1] - node[1])
+                            <= 1e-6 * sf.extent)
+            sub[own] = NOT_STUCK if world.human is not None else STUCK_SHORT
+    code[idx] = sub
+    found = sub != NOT_STUCK
+    eq[idx[found]] = pts[found]
+    if world.goal is not None and world.human is None:
+        miss[idx[found]] = np.hypot(pts[found, 0] - world.goal[0], pts[found, 1] - world.goal[1])
+    return StuckKinds(code=code, equilibrium=eq, goal_miss=miss)
+
+
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -718,11 +793,17 @@ def summary(world: World, state: SimState, index: int = 0) -> dict[str, Any]:
         "human": None,
         "model": world.model,
         "k_t": float(world.field.k_t),
+        "stuck_kind": None,
+        "goal_miss": None,
         "final_heading_deg": math.degrees(float(state.pose[index, 2])),
         "sensor_range": _num(world.sensor_range),
         "sensor_fade": world.sensor_fade,
         "r_min": world.r_min,
     }
+    if code == STUCK:
+        kinds = stuck_kinds(world, select(state, np.array([index])))
+        out["stuck_kind"] = kinds.names()[0]
+        out["goal_miss"] = _num(float(kinds.goal_miss[0]))
     if world.model == "car":
         out["final_steer_deg"] = math.degrees(float(state.pose[index, 3]))
     if world.human is not None and state.human is not None:

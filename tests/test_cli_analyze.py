@@ -130,3 +130,33 @@ def test_my_scenes_have_descriptions_and_the_numbers_they_state(
         for xy in expected[name]:
             assert any(math.dist(cp["position"], xy) < 1e-4 for cp in outside), (name, xy)
             assert all(cp["kind"] == "saddle" for cp in outside)
+
+
+def test_robot_scenes_add_the_robots_field(capsys: pytest.CaptureFixture[str]) -> None:
+    doc = analyze_json(capsys, "fig4_holonomic_go_round")
+    assert list(doc) == ["critical_points", "sensed_critical_points"]
+    sensed = doc["sensed_critical_points"]
+    assert all(set(r) == set(doc["critical_points"][0]) | {"trap"} for r in sensed)
+    stable = [r for r in sensed if r["kind"] == "stable node"]
+    assert len(stable) == 1 and stable[0]["position"] == pytest.approx([0.0, 1.0], abs=1e-12)
+    assert not any(r["trap"] for r in sensed)
+    # The scene's own field has its stable node 0.3 away (the robot does not see it all).
+    (own,) = [r for r in doc["critical_points"] if r["kind"] == "stable node"]
+    assert math.dist(own["position"], (0.0, 1.0)) > 0.25
+
+
+def test_table_prints_the_robots_field_and_its_traps(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from test_sensed import wall_scene
+
+    from qhcore.scene import save_scene
+
+    path = tmp_path / "wall.json"
+    save_scene(wall_scene(), path)
+    assert main(["analyze", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "the robot's field" in text
+    (line,) = [ln for ln in text.splitlines() if "TRAP" in ln]
+    assert "stable node" in line and "-0.79" in line
+    doc = analyze_json(capsys, str(path))
+    assert [r["trap"] for r in doc["sensed_critical_points"]].count(True) == 1

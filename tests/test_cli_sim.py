@@ -135,3 +135,27 @@ def test_errors_are_one_line_naming_the_key(
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and key in err, (argv, err)
+
+
+def test_simulate_reports_what_the_robot_is_stuck_at(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "fig4_holonomic_trapped_kt0", "--duration", "20", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["stuck_kind"] == "saddle" and doc["goal_miss"] == pytest.approx(1.6407, abs=1e-3)
+    assert main(["simulate", "fig4_holonomic_trapped_kt0", "--duration", "20"]) == 0
+    assert "(stuck at a saddle, 1.641 from the goal)" in capsys.readouterr().out
+    assert main(["simulate", "fig4_holonomic_go_round", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["outcome"] == "reached_goal" and doc["stuck_kind"] is None
+    assert doc["goal_miss"] is None
+
+
+def test_text_names_short_of_goal(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from qhcore.scene import resolve_scene, save_scene
+
+    scene = resolve_scene("fig4_holonomic_go_round")
+    scene = scene.with_updates(obstacles=[*scene.obstacles, {
+        "position": (0.3, 1.0), "q": 0.1, "radius": 0.03, "circulation": 0.0}])
+    path = tmp_path / "near_goal.json"
+    save_scene(scene, path)
+    assert main(["simulate", str(path), "--duration", "40"]) == 0
+    assert "(stuck short of the goal, 0.06848 from the goal)" in capsys.readouterr().out

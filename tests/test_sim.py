@@ -478,3 +478,70 @@ def test_max_accel_limits_speed_changes(name: str) -> None:
     free = sim.build_world(scene)
     vel0 = np.diff(sim.simulate(free, 40.0, dt, stop_when_done=False).pose[:, :2], axis=0) / dt
     assert (np.hypot(*np.diff(vel0, axis=0).T) / dt).max() > 5 * a, "without it: jumps"
+
+
+# --- what a stuck robot is stuck at (issue 9 item 5) -----------------------------------------
+
+def test_stuck_kind_saddle_for_the_trapped_fig4_scene() -> None:
+    world = _world("fig4_holonomic_trapped_kt0")
+    out = sim.summary(world, sim.simulate(world, 30.0, 0.01).final)
+    assert out["outcome"] == "stuck" and out["stuck_kind"] == "saddle"
+    assert out["goal_miss"] == pytest.approx(1.0 + 0.6407, abs=1e-3)
+
+
+def test_stuck_kind_trap_at_the_edge_of_the_sensor_range() -> None:
+    from test_sensed import wall_scene
+
+    world = sim.build_world(wall_scene())
+    out = sim.summary(world, sim.simulate(world, 30.0, 0.01).final)
+    assert out["stuck_kind"] == "trap"
+    assert out["goal_miss"] == pytest.approx(2.296, abs=1e-3)
+
+
+def test_stuck_kind_short_of_goal_when_an_obstacle_shifts_the_goal_node() -> None:
+    from qhcore.sensed import SensedField
+
+    scene = resolve_scene("fig4_holonomic_go_round")
+    scene = scene.with_updates(obstacles=[*scene.obstacles, {
+        "position": (0.3, 1.0), "q": 0.1, "radius": 0.03, "circulation": 0.0}])
+    world = sim.build_world(scene)
+    out = sim.summary(world, sim.simulate(world, 40.0, 0.01).final)
+    node = SensedField.from_world(world).goal_node()
+    assert node is not None and world.goal is not None and world.goal_radius is not None
+    miss = math.dist(node, world.goal)
+    assert miss > world.goal_radius
+    assert out["outcome"] == "stuck" and out["stuck_kind"] == "short_of_goal"
+    assert out["goal_miss"] == pytest.approx(miss, abs=1e-9)
+    assert math.dist(out["final_position"], node) < 1e-3
+    # Every obstacle sensed (no range limit): the vortices shift it about 0.3 (DESIGN.md).
+    assert scene.robot is not None
+    blind = sim.build_world(resolve_scene("fig4_holonomic_go_round").with_updates(
+        robot=scene.robot.model_copy(update={"sensor_range": None})), k_t=0.5)
+    out = sim.summary(blind, sim.simulate(blind, 30.0, 0.01).final)
+    assert out["stuck_kind"] == "short_of_goal"
+    assert out["goal_miss"] == pytest.approx(0.295, abs=2e-3)
+
+
+def test_stuck_kinds_is_vectorised_over_robots() -> None:
+    from test_sensed import wall_scene
+
+    world = sim.build_world(wall_scene())
+    starts = np.array([[0.0, -2.0], [0.0, -1.5], [2.5, -2.0], [0.0, -2.5]])
+    state = sim.initial_state(world, starts)
+    for _ in range(3000):
+        state = sim.step(world, state, 0.01)
+    kinds = sim.stuck_kinds(world, state)
+    names = kinds.names()
+    assert names == ["trap", "trap", None, "trap"]
+    assert sim.STATUS_NAMES[state.outcome[2]] == "reached_goal"
+    np.testing.assert_allclose(kinds.equilibrium[[0, 1, 3]], np.broadcast_to(
+        kinds.equilibrium[0], (3, 2)), atol=1e-9)
+    assert np.isnan(kinds.goal_miss[2]) and kinds.code.dtype == np.int8
+    assert sim.summary(world, state, 2)["stuck_kind"] is None
+
+
+def test_no_stuck_kind_when_not_stuck_and_in_human_runs(
+        fig6: tuple[sim.World, sim.RunResult]) -> None:
+    world, res = fig6
+    out = sim.summary(world, res.final)
+    assert out["stuck_kind"] is None and out["goal_miss"] is None

@@ -1,7 +1,7 @@
 """``qh-sandbox simulate`` and ``qh-sandbox basin``: headless runs of a scene's robot.
 
-``simulate SCENE [--duration S] [--dt S] [--k-t K] --json [--csv PATH]`` prints the
-contract's JSON document (``qhcore.sim.summary``) and writes one CSV row per step::
+``simulate SCENE [--duration S] [--dt S] [--k-t K] [--seed N] --json [--csv PATH]`` prints
+the contract's JSON document (``qhcore.sim.summary``) and writes one CSV row per step::
 
     t,x,y,theta_rad,phi_rad,speed,human_x,human_y   (human_* empty without a human)
 
@@ -10,6 +10,12 @@ starts a robot at every node of an N x N grid over the bounds and prints the out
 start (``outcome`` rows indexed [iy][ix], ``time`` likewise, ``counts``), and writes a PNG
 map (matplotlib if importable, else a small built-in PNG writer). Long runs draw a
 progress bar on stderr.
+
+Extra keys of the ``simulate`` document: ``stuck_kind`` ("saddle", "trap" or
+"short_of_goal", null when the outcome is not "stuck"; :func:`qhcore.sim.stuck_kinds`) and
+``goal_miss`` (the distance from the goal of the equilibrium where the robot is caught,
+units; null when not stuck and in human runs). ``--seed`` (both commands) overrides the
+scene's ``simulation.seed`` for ``robot.sensor_noise``; the document echoes it as ``seed``.
 """
 
 from __future__ import annotations
@@ -43,6 +49,25 @@ PROGRESS_MIN_WORK = 2_000_000
 """Robot-steps above which basin draws a progress bar."""
 
 
+def seed_number(text: str) -> int:
+    """argparse type of ``--seed``: an integer in [0, 2^63)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 2^63 - 1: {text!r}")
+    return value
+
+
+def add_seed_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--seed N`` (the sensor noise's seed, overriding ``simulation.seed``) to the
+    ``simulate`` or ``basin`` parser; :func:`run_simulate` and :func:`run_basin` honour
+    ``args.seed`` when it is there."""
+    parser.add_argument("--seed", type=seed_number, default=None,
+                        help="seed of the sensor noise (overrides simulation.seed)")
+
+
 def _scene_with_robot(name: str) -> Scene:
     scene = load_cli_scene(name)
     if scene.robot is None:
@@ -63,9 +88,10 @@ def _timing(scene: Scene, args: argparse.Namespace) -> tuple[float, float]:
 def run_simulate(args: argparse.Namespace) -> int:
     scene = _scene_with_robot(args.scene)
     duration, dt = _timing(scene, args)
-    world = sim.build_world(scene, k_t=args.k_t)
+    world = sim.build_world(scene, k_t=args.k_t, seed=getattr(args, "seed", None))
     result = sim.simulate(world, duration, dt)
     doc = sim.summary(world, result.final)
+    doc["seed"] = world.seed
     doc["duration"] = duration
     doc["dt"] = dt
     doc["steps"] = len(result.t) - 1
@@ -98,6 +124,13 @@ def _text_summary(doc: dict[str, Any]) -> str:
     x, y = doc["final_position"]
     line = (f"{doc['outcome']} at t = {doc['time']:.2f} s, final position ({x:.4f}, {y:.4f}), "
             f"speed {doc['final_speed']:.4g}")
+    if doc.get("stuck_kind") is not None:
+        line += f" (stuck at a {doc['stuck_kind'].replace('_', ' ')}"
+        if doc["stuck_kind"] == "short_of_goal":
+            line = line.replace("at a short of goal", "short of the goal")
+        if doc.get("goal_miss") is not None:
+            line += f", {doc['goal_miss']:.4g} from the goal"
+        line += ")"
     if doc.get("r_min") is not None:
         line += f", R_min = {doc['r_min']:.3f}"
     if doc["human"] is not None:
@@ -132,7 +165,7 @@ def run_basin(args: argparse.Namespace) -> int:
     if not 2 <= args.resolution <= 1000:
         raise UsageError(f"--resolution: must be between 2 and 1000, got {args.resolution}")
     duration, dt = _timing(scene, args)
-    world = sim.build_world(scene, k_t=args.k_t)
+    world = sim.build_world(scene, k_t=args.k_t, seed=getattr(args, "seed", None))
     work = args.resolution**2 * duration / dt
     progress = _Progress(sys.stderr, "basin") if work >= PROGRESS_MIN_WORK else None
     result = sim.basin_map(world, args.resolution, duration, dt, progress=progress)
@@ -144,6 +177,7 @@ def run_basin(args: argparse.Namespace) -> int:
         "duration": duration,
         "dt": dt,
         "k_t": world.field.k_t,
+        "seed": world.seed,
         "xs": result.xs.tolist(),
         "ys": result.ys.tolist(),
         "counts": result.counts(),
