@@ -159,3 +159,50 @@ def test_text_names_short_of_goal(tmp_path: Path, capsys: pytest.CaptureFixture[
     save_scene(scene, path)
     assert main(["simulate", str(path), "--duration", "40"]) == 0
     assert "(stuck short of the goal, 0.06848 from the goal)" in capsys.readouterr().out
+
+
+def _noisy_scene_file(tmp_path: Path, seed: int = 0) -> Path:
+    from qhcore.scene import resolve_scene, save_scene
+
+    scene = resolve_scene("fig4_holonomic_trapped_kt0")
+    assert scene.robot is not None and scene.simulation is not None
+    scene = scene.with_updates(
+        robot=scene.robot.model_copy(update={"sensor_noise": 0.02}),
+        simulation=scene.simulation.model_copy(update={"seed": seed}))
+    path = tmp_path / f"noisy{seed}.json"
+    save_scene(scene, path)
+    return path
+
+
+def test_simulate_and_basin_honour_the_seed(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    path = str(_noisy_scene_file(tmp_path, seed=4))
+
+    def simulate(seed: int | None) -> dict:
+        ns = argparse.Namespace(scene=path, duration=8.0, dt=0.02, k_t=None, json=True,
+                                csv=None, seed=seed)
+        assert cli_sim.run_simulate(ns) == 0
+        return json.loads(capsys.readouterr().out)
+
+    a, b, c = simulate(None), simulate(4), simulate(5)
+    assert a["seed"] == 4 and c["seed"] == 5
+    assert a["final_position"] == b["final_position"] != c["final_position"]
+
+    def basin(seed: int | None) -> dict:
+        ns = argparse.Namespace(scene=path, resolution=3, duration=4.0, dt=0.02, k_t=None,
+                                json=True, png=None, seed=seed)
+        assert cli_sim.run_basin(ns) == 0
+        return json.loads(capsys.readouterr().out)
+
+    ba, bc = basin(None), basin(5)
+    assert ba["seed"] == 4 and bc["seed"] == 5 and ba["time"] == basin(4)["time"]
+    # The parser helper: --seed N, an integer in [0, 2^63).
+    parser = argparse.ArgumentParser()
+    cli_sim.add_seed_argument(parser)
+    assert parser.parse_args(["--seed", "12"]).seed == 12
+    assert parser.parse_args([]).seed is None
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--seed", "-1"])
+    capsys.readouterr()

@@ -228,3 +228,30 @@ def test_with_updates_revalidates() -> None:
     moved = s.with_updates(goal={"position": [0.2, 0.2]})
     assert isinstance(moved, Scene) and moved.goal is not None
     assert moved.goal.position == (0.2, 0.2)
+
+
+def test_robot_body_noise_and_seed_keys() -> None:
+    base = {"name": "k", "bounds": [[0, 0], [1, 1]]}
+    car = {"model": "car", "position": [0.5, 0.5], "wheelbase": 0.2, "track": 0.1,
+           "wheel_radius": 0.02, "max_steer_deg": 30, "max_steer_rate_deg": 90}
+    s = parse_scene({**base, "robot": car})
+    assert s.robot is not None
+    r = s.robot
+    assert (r.front_overhang, r.rear_overhang, r.body_width, r.wheel_width) == (None,) * 4
+    assert r.max_accel is None and r.sensor_noise == 0.0
+    s = parse_scene({**base, "simulation": {"seed": 42},
+                     "robot": {**car, "front_overhang": 0.0, "rear_overhang": 0.05,
+                               "body_width": 0.12, "wheel_width": 0.01, "max_accel": 2.0,
+                               "sensor_noise": 0.01}})
+    assert s.simulation is not None and s.simulation.seed == 42
+    assert s.robot is not None and s.robot.rear_overhang == 0.05 and s.robot.max_accel == 2.0
+    for key, value in (("sensor_noise", -0.1), ("max_accel", 0.0), ("body_width", 0.0),
+                       ("front_overhang", -1.0)):
+        with pytest.raises(SceneError, match=rf"robot\.{key}"):
+            parse_scene({**base, "robot": {**car, key: value}})
+    with pytest.raises(SceneError, match=r"simulation\.seed"):
+        parse_scene({**base, "simulation": {"seed": -1}})
+    props = scene_json_schema()["$defs"]["Robot"]["properties"]
+    assert {"front_overhang", "rear_overhang", "body_width", "wheel_width", "max_accel",
+            "sensor_noise"} <= set(props)
+    assert "units/s^2" in props["max_accel"]["description"]

@@ -545,3 +545,101 @@ def test_no_stuck_kind_when_not_stuck_and_in_human_runs(
     world, res = fig6
     out = sim.summary(world, res.final)
     assert out["stuck_kind"] is None and out["goal_miss"] is None
+
+
+# --- sensor noise (issue 11 item 4) ----------------------------------------------------------
+
+def _noisy(name: str, sigma: float, seed: int = 0) -> sim.World:
+    scene = resolve_scene(name)
+    assert scene.robot is not None
+    return sim.build_world(scene.with_updates(
+        robot=scene.robot.model_copy(update={"sensor_noise": sigma})), seed=seed)
+
+
+def test_zero_noise_is_todays_run_exactly() -> None:
+    # Recorded with the code before sensor noise existed (commit 33913be).
+    res = sim.simulate(_noisy("fig4_holonomic_go_round", 0.0, seed=123), 30.0, 0.01)
+    assert res.final.pose[0].tolist() == [0.0005706781378127039, 0.9995807233443023,
+                                          2.5079563204554107, 0.0]
+    assert len(res.t) == 1145 and float(res.pose[:, :2].sum()) == 273.6573430807065
+    res = sim.simulate(_noisy("fig4_holonomic_trapped_kt0", 0.0), 20.0, 0.01)
+    assert res.final.pose[0].tolist() == [0.0, -0.6406909780221274, 1.5707963267948966, 0.0]
+    assert float(res.pose[:, :2].sum()) == -1433.4507774571762
+    bm = sim.basin_map(_noisy("fig4_holonomic_go_round", 0.0).with_(k_t=0.0), 6, 8.0, 0.02)
+    assert bm.outcome.tolist() == [[4] * 6, [4] * 6, [4, 1, 4, 4, 1, 4]] + [[1] * 6] * 3
+
+
+def test_same_seed_same_run_different_seeds_differ() -> None:
+    a = sim.simulate(_noisy("fig4_holonomic_go_round", 0.02, seed=7), 10.0, 0.01)
+    b = sim.simulate(_noisy("fig4_holonomic_go_round", 0.02, seed=7), 10.0, 0.01)
+    c = sim.simulate(_noisy("fig4_holonomic_go_round", 0.02, seed=8), 10.0, 0.01)
+    assert np.array_equal(a.pose, b.pose)
+    assert not np.array_equal(a.pose, c.pose)
+    clean = sim.simulate(_world("fig4_holonomic_go_round"), 10.0, 0.01)
+    assert 1e-4 < np.abs(a.pose[:, :2] - clean.pose[:, :2]).max() < 0.2
+    # The scene's own seed is used unless overridden.
+    scene = resolve_scene("fig4_holonomic_go_round")
+    assert scene.robot is not None and scene.simulation is not None
+    seeded = scene.with_updates(
+        robot=scene.robot.model_copy(update={"sensor_noise": 0.02}),
+        simulation=scene.simulation.model_copy(update={"seed": 7}))
+    assert sim.build_world(seeded).seed == 7 and sim.build_world(seeded, seed=3).seed == 3
+    d = sim.simulate(sim.build_world(seeded), 10.0, 0.01)
+    assert np.array_equal(a.pose, d.pose)
+
+
+def test_noise_statistics_and_what_is_noisy() -> None:
+    sigma = 0.05
+    z = rb.sensor_noise(11, np.arange(200), 0, 10, sigma)
+    zs = np.concatenate([z] + [rb.sensor_noise(11, np.arange(200), k, 10, sigma)
+                               for k in range(1, 25)])
+    assert zs.shape == (25 * 200, 10, 2)
+    assert zs.std() == pytest.approx(sigma, rel=0.02) and abs(zs.mean()) < 0.01 * sigma
+    assert abs(np.corrcoef(zs[:, 0, 0], zs[:, 0, 1])[0, 1]) < 0.05
+    assert abs(np.corrcoef(zs[:, 0, 0], zs[:, 1, 0])[0, 1]) < 0.05
+    # In a human run the last seen position is the sensed one: true position + noise.
+    world = _noisy("human_walks_back", 0.3, seed=5)
+    s = sim.initial_state(world)
+    errs = []
+    for _ in range(400):
+        assert s.human is not None
+        h_true = s.human.position
+        s = sim.step(world, s, 0.02)
+        assert s.detected[0]
+        errs.append(s.last_seen[0] - h_true)
+    err = np.array(errs)
+    assert err.std() == pytest.approx(0.3, rel=0.1)
+    np.testing.assert_allclose(err[0], rb.sensor_noise(5, [0], 0, 1, 0.3)[0, 0], atol=1e-12)
+    # ... while distances and collisions use the true positions.
+    assert s.human is not None
+    assert s.distance_min[0] <= sim.body_distance(world, s.pose, s.human.position)[0]
+
+
+def test_a_robots_noise_does_not_depend_on_the_others() -> None:
+    world = _noisy("fig4_holonomic_trapped_kt0", 0.01, seed=2)
+    starts = np.array([[0.0, -1.5], [0.5, -1.5], [-0.5, -1.8], [1.0, -1.0]])
+    together = sim.initial_state(world, starts)
+    alone = sim.select(sim.initial_state(world, starts), np.array([2]))
+    for _ in range(300):
+        together = sim.step(world, together, 0.01)
+        alone = sim.step(world, alone, 0.01)
+    assert np.array_equal(together.pose[2], alone.pose[0])
+    # The stream is the robot's id's: the same start as robot 0 (id 0) runs differently.
+    other = sim.initial_state(world, starts[[2]])
+    for _ in range(300):
+        other = sim.step(world, other, 0.01)
+    assert not np.array_equal(other.pose[0], alone.pose[0])
+
+
+def test_noisy_basin_does_not_depend_on_the_chunk_size() -> None:
+    world = _noisy("fig4_holonomic_trapped_kt0", 0.02, seed=9)
+    a = sim.basin_map(world, 5, 20.0, 0.02, chunk=7)
+    b = sim.basin_map(world, 5, 20.0, 0.02, chunk=50)
+    c = sim.basin_map(world, 5, 20.0, 0.02, chunk=500)
+    assert np.array_equal(a.outcome, b.outcome) and np.array_equal(a.outcome, c.outcome)
+    np.testing.assert_array_equal(a.time, b.time)
+    np.testing.assert_array_equal(a.time, c.time)
+    # The noise shakes the robot on the axis off the saddle: no longer stuck.
+    clean = sim.basin_map(_world("fig4_holonomic_trapped_kt0"), 5, 20.0, 0.02)
+    assert sim.STATUS_NAMES[clean.outcome[0, 2]] == "stuck"
+    assert sim.STATUS_NAMES[a.outcome[0, 2]] != "stuck"
