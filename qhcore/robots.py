@@ -503,12 +503,15 @@ def rect_square_distance(rects: Rects, centres: ArrayLike, half: ArrayLike) -> F
     qx = np.abs(corners[..., 0, None] - cen[:, 0]) - hs  # (M, K, 4, N)
     qy = np.abs(corners[..., 1, None] - cen[:, 1]) - hs
     gap = _box_sdf(qx, qy).min(axis=-2)
-    # ... and corners of the square against the rectangle.
-    for sx, sy in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
-        px, py = ex + sx * hs, ey + sy * hs
-        a = np.abs(px * ux + py * uy) - ha
-        b = np.abs(py * ux - px * uy) - hb
-        np.minimum(gap, _box_sdf(a, b), out=gap)
+    # ... and corners of the square against the rectangle (in its frame: (a, b) of the
+    # square's centre plus each corner's offset hs (+-1, +-1) turned into that frame).
+    a0, b0 = ex * ux + ey * uy, ey * ux - ex * uy  # (M, K, N)
+    hs_u, hs_v = hs * (ux + uy), hs * (ux - uy)  # corner (1, 1) and (1, -1), frame coords
+    da = np.stack((hs_u, -hs_v, -hs_u, hs_v), axis=-1)  # corners (1,1), (-1,1), (-1,-1), (1,-1)
+    db = np.stack((hs_v, hs_u, -hs_v, -hs_u), axis=-1)
+    a = np.abs(a0[..., None] + da) - ha[..., None]
+    b = np.abs(b0[..., None] + db) - hb[..., None]
+    np.minimum(gap, _box_sdf(a, b).min(axis=-1), out=gap)
     return np.where(overlap > 0, -overlap, gap)
 
 

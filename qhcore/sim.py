@@ -311,37 +311,42 @@ def initial_state(world: World, starts: ArrayLike | None = None,
                    outcome_time=np.where(hit, 0.0, np.nan))
 
 
-def footprint_distance(world: World, pose: FloatArray) -> FloatArray:
+def footprint_distance(world: World, pose: FloatArray,
+                       rects: rb.Rects | None = None) -> FloatArray:
     """(M, K, N) exact signed distance from each part of each robot's footprint to each
     obstacle body, units (negative: overlap). Car: body and wheels
     (:func:`qhcore.robots.car_footprint`); holonomic: a circle of ``robot_radius``."""
     f = world.field
     if world.car is not None:
-        return rb.footprint_distance(rb.car_footprint(pose, world.car), f.centres, f.radii,
-                                     f.square)
+        if rects is None:
+            rects = rb.car_footprint(pose, world.car)
+        return rb.footprint_distance(rects, f.centres, f.radii, f.square)
     d = rb.surface_distance(f.centres, f.radii, f.square, pose[:, None, :2])
     return d - world.robot_radius
 
 
-def clearance(world: World, pose: ArrayLike) -> FloatArray:
+def clearance(world: World, pose: ArrayLike, rects: rb.Rects | None = None) -> FloatArray:
     """(M,) smallest gap between each robot's footprint and any obstacle, units (negative:
-    they overlap, a collision; +inf with no obstacle)."""
+    they overlap, a collision; +inf with no obstacle). ``rects``: the car's footprint at
+    ``pose`` if already computed."""
     pose = np.asarray(pose, dtype=np.float64).reshape(-1, 4)
     if world.field.n_obstacles == 0:
         return np.full(pose.shape[0], np.inf)
-    return footprint_distance(world, pose).min(axis=(1, 2))
+    return footprint_distance(world, pose, rects).min(axis=(1, 2))
 
 
 _clearance = clearance
 
 
-def body_distance(world: World, pose: ArrayLike, point: ArrayLike) -> FloatArray:
+def body_distance(world: World, pose: ArrayLike, point: ArrayLike,
+                  rects: rb.Rects | None = None) -> FloatArray:
     """(M,) distance from each robot's body to ``point`` (2,) or (M, 2), units (negative
     inside it): the car's nearest rectangle (body or wheel), the holonomic robot's circle."""
     pose = np.asarray(pose, dtype=np.float64).reshape(-1, 4)
     pt = np.broadcast_to(np.asarray(point, dtype=np.float64), (pose.shape[0], 2))
     if world.car is not None:
-        rects = rb.car_footprint(pose, world.car)
+        if rects is None:
+            rects = rb.car_footprint(pose, world.car)
         dx = pt[:, None, 0] - rects.centre[..., 0]  # (M, K)
         dy = pt[:, None, 1] - rects.centre[..., 1]
         ux, uy = rects.axis[..., 0], rects.axis[..., 1]
@@ -519,6 +524,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
     first_seen, dmin, dmax = state.first_seen_time, state.distance_min, state.distance_max
     band_time, h_hits = state.band_time, state.human_collisions
     hit_human = np.zeros(state.n, bool)
+    rects = None if world.car is None else rb.car_footprint(pose, world.car)
     if world.human is not None and human is not None:
         hp = world.human
         assert h_seen is not None
@@ -527,7 +533,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
         last_seen = np.where(detected[:, None], h_seen, last_seen)
         human = hm.walk(hp, human, dt)
         # Distances to the human are from the robot's body (the car's rectangles).
-        dist = body_distance(world, pose, human.position)
+        dist = body_distance(world, pose, human.position, rects)
         dmin = np.where(seen, np.minimum(dmin, dist), dmin)
         dmax = np.where(seen, np.maximum(dmax, dist), dmax)
         in_band = (dist >= hp.safety_distance) & (dist <= hp.follow_distance)
@@ -541,7 +547,7 @@ def step(world: World, state: SimState, dt: float) -> SimState:
     else:
         at_goal = np.zeros(state.n, bool)
 
-    gap_ob = clearance(world, pose)
+    gap_ob = clearance(world, pose, rects)
     min_clear = np.minimum(state.min_clearance, gap_ob)
     collided = crashed | (gap_ob < 0) | hit_human
     speed = np.hypot(vel[:, 0], vel[:, 1])
