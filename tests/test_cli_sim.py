@@ -135,3 +135,71 @@ def test_errors_are_one_line_naming_the_key(
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and key in err, (argv, err)
+
+
+def test_simulate_reports_what_the_robot_is_stuck_at(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "fig4_holonomic_trapped_kt0", "--duration", "20", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["stuck_kind"] == "saddle" and doc["goal_miss"] == pytest.approx(1.6407, abs=1e-3)
+    assert main(["simulate", "fig4_holonomic_trapped_kt0", "--duration", "20"]) == 0
+    assert "(stuck at a saddle, 1.641 from the goal)" in capsys.readouterr().out
+    assert main(["simulate", "fig4_holonomic_go_round", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["outcome"] == "reached_goal" and doc["stuck_kind"] is None
+    assert doc["goal_miss"] is None
+
+
+def test_text_names_short_of_goal(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from qhcore.scene import resolve_scene, save_scene
+
+    scene = resolve_scene("fig4_holonomic_go_round")
+    scene = scene.with_updates(obstacles=[*scene.obstacles, {
+        "position": (0.3, 1.0), "q": 0.1, "radius": 0.03, "circulation": 0.0}])
+    path = tmp_path / "near_goal.json"
+    save_scene(scene, path)
+    assert main(["simulate", str(path), "--duration", "40"]) == 0
+    assert "(stuck short of the goal, 0.06848 from the goal)" in capsys.readouterr().out
+
+
+def _noisy_scene_file(tmp_path: Path, seed: int = 0) -> Path:
+    from qhcore.scene import resolve_scene, save_scene
+
+    scene = resolve_scene("fig4_holonomic_trapped_kt0")
+    assert scene.robot is not None and scene.simulation is not None
+    scene = scene.with_updates(
+        robot=scene.robot.model_copy(update={"sensor_noise": 0.02}),
+        simulation=scene.simulation.model_copy(update={"seed": seed}))
+    path = tmp_path / f"noisy{seed}.json"
+    save_scene(scene, path)
+    return path
+
+
+def test_simulate_and_basin_honour_the_seed(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    path = str(_noisy_scene_file(tmp_path, seed=4))
+
+    def simulate(seed: int | None) -> dict:
+        ns = argparse.Namespace(scene=path, duration=8.0, dt=0.02, k_t=None, json=True,
+                                csv=None, seed=seed)
+        assert cli_sim.run_simulate(ns) == 0
+        return json.loads(capsys.readouterr().out)
+
+    a, b, c = simulate(None), simulate(4), simulate(5)
+    assert a["seed"] == 4 and c["seed"] == 5
+    assert a["final_position"] == b["final_position"] != c["final_position"]
+
+    def basin(seed: int | None) -> dict:
+        ns = argparse.Namespace(scene=path, resolution=3, duration=4.0, dt=0.02, k_t=None,
+                                json=True, png=None, seed=seed)
+        assert cli_sim.run_basin(ns) == 0
+        return json.loads(capsys.readouterr().out)
+
+    ba, bc = basin(None), basin(5)
+    assert ba["seed"] == 4 and bc["seed"] == 5 and ba["time"] == basin(4)["time"]
+    # From the command line: --seed N, an integer in [0, 2^63), or a one-line error.
+    assert main(["simulate", path, "--duration", "2", "--seed", "12", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["seed"] == 12
+    assert main(["basin", path, "--resolution", "2", "--duration", "1", "--seed", "-1"]) == 2
+    assert "argument --seed: must be between 0" in capsys.readouterr().err

@@ -43,6 +43,17 @@ def finite_float(text: str) -> float:
     return _finite_float(text)
 
 
+def seed_number(text: str) -> int:
+    """``--seed``: an integer in [0, 2^63)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 2^63 - 1: {text!r}")
+    return value
+
+
 def port_number(text: str) -> int:
     try:
         value = int(text)

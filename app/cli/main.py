@@ -18,6 +18,7 @@ from app.cli.common import (
     finite_float,
     port_number,
     positive_float,
+    seed_number,
 )
 
 COMMANDS = ("serve", "analyze", "simulate", "basin")
@@ -49,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--duration", type=positive_float, default=None, help="seconds")
     simulate.add_argument("--dt", type=positive_float, default=None, help="time step, s")
     simulate.add_argument("--k-t", type=finite_float, default=None, help="override field.k_t")
+    simulate.add_argument("--seed", type=seed_number, default=None,
+                          help="seed of the sensor noise (overrides simulation.seed)")
     simulate.add_argument("--json", action="store_true")
     simulate.add_argument("--csv", default=None, help="write one row per step to this file")
 
@@ -58,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
     basin.add_argument("--duration", type=positive_float, default=None, help="seconds")
     basin.add_argument("--dt", type=positive_float, default=None, help="time step, s")
     basin.add_argument("--k-t", type=finite_float, default=None, help="override field.k_t")
+    basin.add_argument("--seed", type=seed_number, default=None,
+                       help="seed of the sensor noise (overrides simulation.seed)")
     basin.add_argument("--json", action="store_true")
     basin.add_argument("--png", default=None, help="write the outcome map as a PNG")
     return parser
