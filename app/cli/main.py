@@ -1,4 +1,5 @@
-"""The ``qh-sandbox`` command line: ``serve`` (the default), ``analyze``, ``simulate``, ``basin``.
+"""The ``qh-sandbox`` command line: ``serve`` (the default), ``analyze``, ``simulate``, ``basin``,
+``sweep``.
 
 Every subcommand that takes ``--json`` prints one JSON document on stdout. A bad scene or
 argument prints one line on stderr naming the problem and exits with status 2.
@@ -20,7 +21,7 @@ from app.cli.common import (
     positive_float,
 )
 
-COMMANDS = ("serve", "analyze", "simulate", "basin")
+COMMANDS = ("serve", "analyze", "simulate", "basin", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -60,7 +61,35 @@ def build_parser() -> argparse.ArgumentParser:
     basin.add_argument("--k-t", type=finite_float, default=None, help="override field.k_t")
     basin.add_argument("--json", action="store_true")
     basin.add_argument("--png", default=None, help="write the outcome map as a PNG")
+
+    sweep = sub.add_parser("sweep", help="a parameter study: outcome fractions over many "
+                           "scenes and starts (Dask, or --serial)")
+    sweep.add_argument("study", help="study file (.toml/.json), see static_scenes/studies/")
+    sweep.add_argument("--out", default=None,
+                       help="the table, .parquet or .csv (default: STUDY.parquet); chunks "
+                            "go to OUT.parts/ as they finish and a rerun resumes from them")
+    sweep.add_argument("--summary", default=None, help="summary JSON (default: beside --out)")
+    sweep.add_argument("--png", default=None, help="plot of the summary (default: beside --out)")
+    mode = sweep.add_mutually_exclusive_group()
+    mode.add_argument("--serial", action="store_true", help="run in this process, no Dask")
+    mode.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                      help="run on an existing Dask cluster (tcp://host:port)")
+    mode.add_argument("--workers", type=_positive_int, default=None,
+                      help="worker processes of the local cluster (default: one per core)")
+    sweep.add_argument("--json", action="store_true", help="print the summary as one JSON "
+                       "document")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1: {text!r}")
+    return value
 
 
 def _add_serve_args(p: argparse.ArgumentParser) -> None:
@@ -98,6 +127,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from app.cli.simulate import run_basin
 
             return run_basin(args)
+        if args.command == "sweep":
+            from app.cli.sweep import run_sweep
+
+            return run_sweep(args)
         return _serve(args)
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
