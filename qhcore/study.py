@@ -857,6 +857,9 @@ class TaskResult:
     """Robot-steps actually stepped (finished robots drop out)."""
     seconds: float
     """Wall time of the task in the worker, s."""
+    cpu_seconds: float = 0.0
+    """CPU time of the worker process over the task, s (below ``seconds``: the core was
+    shared)."""
 
 
 def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
@@ -918,7 +921,7 @@ def run_task(task: Task) -> TaskResult:
     """Run every unit of a task (robots of a unit stepped together, finished ones dropped
     every few steps, like :func:`qhcore.sim.basin_map`). Pure: the same task gives the
     same rows in any process."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     parts: list[tuple[Unit, dict[str, Any]]] = []
     robot_steps = 0
     for unit in task.units:
@@ -935,7 +938,7 @@ def run_task(task: Task) -> TaskResult:
         else:
             columns[name] = np.concatenate([c[name] for _, c in parts])
     return TaskResult(task_id=task.task_id, columns=columns, robot_steps=robot_steps,
-                      seconds=time.perf_counter() - t0)
+                      seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
 
 
 # --- summary ---------------------------------------------------------------------------
