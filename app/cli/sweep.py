@@ -108,20 +108,27 @@ class PartStore:
             elif any(directory.iterdir()):
                 raise UsageError(f"--out: {directory} is not empty and has no {MANIFEST}: "
                                  "remove it or choose another --out")
+
+    def open(self) -> None:
+        """Create the folder and its manifest (once the tasks are about to run)."""
+        manifest = self.directory / MANIFEST
+        plan = self.plan
         try:
-            directory.mkdir(parents=True, exist_ok=True)
+            self.directory.mkdir(parents=True, exist_ok=True)
             if not manifest.exists():
                 _write_atomic(manifest, json.dumps({
                     "study_hash": plan.hash, "format": st.PLAN_FORMAT,
                     "study": plan.study.name, "source": plan.source,
                     "tasks": len(plan.tasks), "keys": list(plan.keys)}, indent=2).encode())
         except OSError as err:
-            raise UsageError(f"--out: {directory}: {err.strerror or err}") from None
+            raise UsageError(f"--out: {self.directory}: {err.strerror or err}") from None
 
     def path(self, task_id: int) -> Path:
         return self.directory / f"part-{task_id:06d}.parquet"
 
     def done(self) -> set[int]:
+        if not self.directory.is_dir():
+            return set()
         return {int(p.stem.split("-")[1]) for p in self.directory.glob(PART_GLOB)}
 
     def write(self, result: st.TaskResult) -> None:
@@ -289,6 +296,7 @@ def run_sweep(args: argparse.Namespace) -> int:
                 client = Client(cluster)
             workers = len(client.scheduler_info()["workers"]) if client else 0
             results = run_dask(todo, client, plan.hash) if client else iter(())
+        store.open()
         by_id = {t.task_id: t for t in todo}
         for result in results:
             store.write(result)
