@@ -351,7 +351,8 @@ class Study(_Frozen):
     scene: Annotated[str, Field(min_length=1)] | None = None
     """Static scene name or path (relative to the study file); it must have a [robot]."""
     family: Family | None = None
-    parameters: Annotated[dict[str, ParameterValues], AfterValidator(_paths)] = {}
+    parameters: Annotated[dict[str, ParameterValues], AfterValidator(_paths), Field(
+        json_schema_extra={"propertyNames": {"pattern": _PATH.pattern}})] = {}
     """Dotted scene key -> values; the study runs their Cartesian product (file order, the
     last key varying fastest). The first key is the plot's x axis."""
     starts: Starts = SceneStart()

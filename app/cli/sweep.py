@@ -241,6 +241,14 @@ class Progress:
 # --- the command -------------------------------------------------------------------------
 
 
+def _cores() -> int:
+    """Cores this process may run on (the affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _paths(args: argparse.Namespace) -> tuple[Path, Path, Path]:
     out = Path(args.out) if args.out else Path(Path(args.study).stem + ".parquet")
     if out.suffix.lower() not in (".parquet", ".csv"):
@@ -292,7 +300,7 @@ def run_sweep(args: argparse.Namespace) -> int:
                     raise UsageError(f"--scheduler: cannot connect to {args.scheduler}: "
                                      f"{err}") from None
             elif todo:
-                cluster = local_cluster(args.workers or os.cpu_count() or 1)
+                cluster = local_cluster(args.workers or _cores())
                 client = Client(cluster)
             workers = len(client.scheduler_info()["workers"]) if client else 0
             results = run_dask(todo, client, plan.hash) if client else iter(())
@@ -307,6 +315,10 @@ def run_sweep(args: argparse.Namespace) -> int:
         print(f"\ninterrupted: {len(store.done())} of {len(plan.tasks)} chunks are in "
               f"{store.directory}; run the same command again to resume", file=sys.stderr)
         return 130
+    except ImportError as err:  # a worker of --scheduler without qh-sandbox, say
+        raise UsageError(f"a worker could not import what the tasks need ({err}): install "
+                         "qh-sandbox on every worker; the finished chunks stay in "
+                         f"{store.directory}") from None
     finally:
         if client is not None:
             client.close()
