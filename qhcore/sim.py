@@ -283,9 +283,12 @@ class SimState:
 
 
 def initial_state(world: World, starts: ArrayLike | None = None,
-                  heading_rad: float | None = None) -> SimState:
+                  heading_rad: float | None = None,
+                  robot_ids: ArrayLike | None = None) -> SimState:
     """Robots at rest at ``starts (M, 2)`` (default: the scene's robot), heading
-    ``heading_rad`` (default the scene's), steering straight; the human at its start."""
+    ``heading_rad`` (default the scene's), steering straight; the human at its start.
+    ``robot_ids`` (M,) key each robot's sensor-noise stream (default 0..M-1): give a
+    robot the same id and it senses the same noise whichever batch it runs in."""
     p = np.asarray(world.start if starts is None else starts, dtype=np.float64).reshape(-1, 2)
     m = p.shape[0]
     pose = np.zeros((m, 4))
@@ -301,7 +304,9 @@ def initial_state(world: World, starts: ArrayLike | None = None,
         seen=np.zeros(m, bool), detected=np.zeros(m, bool), last_seen=np.zeros((m, 2)),
         first_seen_time=np.full(m, np.nan), distance_min=np.full(m, np.inf),
         distance_max=np.zeros(m), band_time=np.zeros(m),
-        human_collisions=np.zeros(m, np.int64), robot_id=np.arange(m, dtype=np.int64),
+        human_collisions=np.zeros(m, np.int64),
+        robot_id=(np.arange(m, dtype=np.int64) if robot_ids is None
+                  else np.asarray(robot_ids, dtype=np.int64).reshape(m)),
     )
     # A start that already overlaps an obstacle is a collision at t = 0.
     gap = _clearance(world, pose)

@@ -107,11 +107,10 @@ __all__ = [
     "Unit",
     "apply_parameter",
     "load_study",
+    "noise_seed",
     "parse_study",
     "plan_study",
-    "run_seeds",
     "run_task",
-    "sim_arguments",
     "stuck_kinds",
     "study_json_schema",
     "summarize",
@@ -815,37 +814,28 @@ def plan_study(study: Study, source: str = "<study>", base_dir: Path | None = No
 
 # --- running ---------------------------------------------------------------------------
 
-COLUMNS = ("scene", "point", "start", "seed", "x", "y", "outcome", "stuck_kind", "time",
-           "min_clearance", "final_x", "final_y")
+COLUMNS = ("scene", "point", "start", "seed", "x", "y", "outcome", "stuck_kind", "goal_miss",
+           "time", "min_clearance", "final_x", "final_y")
 """Columns of the table besides the parameters (which follow ``point``, named by path)."""
 
 
-def run_seeds(seed: int, scene_id: int, point_id: int, start_ids: ArrayLike) -> IntArray:
-    """(M,) per-run seeds (63-bit), from the study seed and the run's identity only."""
-    out = [int(_derive(seed, _STREAM_RUN, scene_id, point_id, int(i)).generate_state(
-        1, np.uint64)[0] & np.uint64(2**63 - 1)) for i in np.asarray(start_ids).ravel()]
-    return np.array(out, dtype=np.int64)
+def noise_seed(seed: int, scene_id: int) -> int:
+    """The sensor-noise seed (63-bit) of every run of scene ``scene_id``, from the study
+    seed and the scene only. The simulation keys each robot's noise stream by (this seed,
+    the robot's id) and the study gives each robot its start's id, so a run senses the same
+    noise whichever chunk or worker runs it, and every parameter point of a scene sees the
+    same noise from the same start (common random numbers: differences between points are
+    the parameters', not the draws')."""
+    return int(_derive(seed, _STREAM_RUN, scene_id).generate_state(1, np.uint64)[0]
+               & np.uint64(2**63 - 1))
 
 
-def sim_arguments(unit: Unit, seeds: IntArray) -> dict[str, Any]:
-    """Keyword arguments for ``sim.initial_state`` of a chunk: the one place where the
-    chunk's seeds reach the simulation.
-
-    The simulation takes no seed yet (it has no sensor noise); once ``robot.sensor_noise``
-    and its seed arrive, return them here (``{"seed": ...}`` or per-robot ``seeds``): the
-    seeds depend on the study seed, the scene, the point and the start only."""
-    del unit, seeds
-    return {}
-
-
-def stuck_kinds(world: sim.World, state: sim.SimState) -> list[str | None]:
+def stuck_kinds(world: sim.World, state: sim.SimState) -> tuple[list[str | None], FloatArray]:
     """Why each robot of ``state`` (all stuck, at the moment they are dropped) is stuck:
-    one of :data:`STUCK_KINDS`, or None while the simulation has no classifier.
-
-    The one place to call the simulation's vectorised stuck-kind classifier once it
-    exists (saddle, trap at the sensor range's edge, short of the goal)."""
-    del world
-    return [None] * state.n
+    one of :data:`STUCK_KINDS` (None when no equilibrium is found), and the goal miss of
+    the short-of-goal ones (nan otherwise); :func:`qhcore.sim.stuck_kinds`."""
+    kinds = sim.stuck_kinds(world, state)
+    return kinds.names(), np.where(kinds.code == sim.STUCK_SHORT, kinds.goal_miss, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -864,15 +854,16 @@ class TaskResult:
 
 
 def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
-    world = sim.build_world(unit.scene)
-    seeds = run_seeds(unit.seed, unit.scene_id, unit.point_id, unit.start_ids)
-    state = sim.initial_state(world, unit.starts, **sim_arguments(unit, seeds))
+    seed = noise_seed(unit.seed, unit.scene_id)
+    world = sim.build_world(unit.scene, seed=seed)
+    state = sim.initial_state(world, unit.starts, robot_ids=unit.start_ids)
     m = len(unit.start_ids)
     outcome = state.outcome.copy()
     otime = state.outcome_time.copy()
     clear = state.min_clearance.copy()
     final = state.position.copy()
     kinds: list[str | None] = [None] * m
+    goal_miss = np.full(m, np.nan)
     active = np.flatnonzero(outcome == sim.RUNNING)
     state = sim.select(state, active)
     n_steps, done, robot_steps = unit.n_steps, 0, 0
@@ -891,9 +882,10 @@ def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
             final[idx] = state.position[fin]
             stuck = np.flatnonzero(fin & (state.outcome == sim.STUCK))
             if stuck.size:
-                for i, kind in zip(active[stuck], stuck_kinds(world, sim.select(state, stuck)),
-                                   strict=True):
+                names, misses = stuck_kinds(world, sim.select(state, stuck))
+                for i, kind, miss in zip(active[stuck], names, misses, strict=True):
                     kinds[int(i)] = kind
+                    goal_miss[int(i)] = miss
             keep = np.flatnonzero(~fin)
             active = active[keep]
             state = sim.select(state, keep)
@@ -905,11 +897,12 @@ def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
         "scene": np.full(m, unit.scene_id, np.int64),
         "point": np.full(m, unit.point_id, np.int64),
         "start": unit.start_ids.astype(np.int64),
-        "seed": seeds,
+        "seed": np.full(m, seed, np.int64),
         "x": unit.starts[:, 0].copy(),
         "y": unit.starts[:, 1].copy(),
         "outcome": [sim.STATUS_NAMES[int(c)] for c in outcome],
         "stuck_kind": kinds,
+        "goal_miss": [None if np.isnan(v) else float(v) for v in goal_miss],  # null, not NaN
         "time": np.round(otime.astype(np.float64), 9),  # t is a sum of dt: 11.9, not 11.8999..
         "min_clearance": clear.astype(np.float64),
         "final_x": final[:, 0].copy(),

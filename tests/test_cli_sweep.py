@@ -83,7 +83,7 @@ def test_two_worker_cluster_gives_exactly_the_serial_table(
     assert table.equals(serial_table)
     assert table.num_rows == 36
     assert table.column_names == ["scene", "point", "field.k_t", "robot.sensor_range", "start",
-                                  "seed", "x", "y", "outcome", "stuck_kind", "time",
+                                  "seed", "x", "y", "outcome", "stuck_kind", "goal_miss", "time",
                                   "min_clearance", "final_x", "final_y"]
     keys = list(zip(*(table.column(c).to_pylist() for c in ("scene", "point", "start")),
                     strict=True))
@@ -98,7 +98,8 @@ def test_outputs_csv_summary_and_plot(tmp_path: Path, serial_table: Any,
     assert main(["sweep", str(study), "--serial", "--out", str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert text.splitlines()[0].split() == ["field.k_t", "robot.sensor_range", "n",
-                                            "reached_goal", "stuck", "collision", "timeout"]
+                                            "reached_goal", "stuck", "stuck:saddle",
+                                            "collision", "timeout"]
     assert "[" in text.splitlines()[1]  # fraction [low, high]
     import pyarrow.csv as pacsv
 
@@ -109,11 +110,12 @@ def test_outputs_csv_summary_and_plot(tmp_path: Path, serial_table: Any,
     summary = json.loads((tmp_path / "res" / "table.summary.json").read_text())
     png = (tmp_path / "res" / "table.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
-    assert summary["categories"] == ["reached_goal", "stuck", "collision", "timeout"]
+    assert summary["categories"] == ["reached_goal", "stuck", "stuck:saddle", "collision",
+                                     "timeout"]
     assert summary["n_runs"] == 36 and len(summary["groups"]) == 4
     g = summary["groups"][0]
     assert g["parameters"] == {"field.k_t": 0.0, "robot.sensor_range": 0.9} and g["n"] == 9
-    assert sum(g["counts"].values()) == 9
+    assert sum(v for k, v in g["counts"].items() if ":" not in k) == 9
     for c, f in g["fractions"].items():
         assert f["low"] <= f["fraction"] <= f["high"], c
     # k_t = 0 with the 0.9 sensor range: the starts on the axis (x = 0) stop at the saddle.
@@ -122,6 +124,10 @@ def test_outputs_csv_summary_and_plot(tmp_path: Path, serial_table: Any,
                                     col["robot.sensor_range"], strict=True)
             if x == 0 and k == 0 and r == 0.9]
     assert axis == ["stuck"] * 3
+    kinds = [s for s, x, k, r in zip(col["stuck_kind"], col["x"], col["field.k_t"],
+                                     col["robot.sensor_range"], strict=True)
+             if x == 0 and k == 0 and r == 0.9]
+    assert kinds == ["saddle"] * 3
 
 
 def test_resume_after_a_killed_run(tmp_path: Path, scheduler: str, serial_table: Any) -> None:

@@ -250,11 +250,14 @@ def test_fractions_of_a_tiny_study_against_hand_counts() -> None:
         for k in cols:
             cols[k] += list(res[k])
     summary = st.summarize(p.keys, p.points, cols["point"], cols["outcome"], cols["stuck_kind"])
-    assert summary["categories"] == ["reached_goal", "stuck", "collision", "timeout"]
+    assert summary["categories"] == ["reached_goal", "stuck", "stuck:saddle", "collision",
+                                     "timeout"]
     g0, g1 = summary["groups"]
     assert g0["parameters"] == {"field.k_t": 0.0} and g0["n"] == 4
-    assert g0["counts"] == {"reached_goal": 2, "stuck": 2, "collision": 0, "timeout": 0}
-    assert g1["counts"] == {"reached_goal": 4, "stuck": 0, "collision": 0, "timeout": 0}
+    assert g0["counts"] == {"reached_goal": 2, "stuck": 2, "stuck:saddle": 2, "collision": 0,
+                            "timeout": 0}
+    assert g1["counts"] == {"reached_goal": 4, "stuck": 0, "stuck:saddle": 0, "collision": 0,
+                            "timeout": 0}
     assert g0["fractions"]["stuck"]["fraction"] == 0.5
     assert g1["fractions"]["reached_goal"] == {
         "fraction": 1.0, "low": pytest.approx(4 / (4 + Z95**2)), "high": 1.0}
@@ -273,12 +276,27 @@ def test_same_rows_whatever_the_chunking() -> None:
     assert big.hash != small.hash  # the chunking is part of what the parts on disk hold
 
 
-def test_seeds_depend_on_identity_only() -> None:
-    a = st.run_seeds(7, 3, 2, [0, 1, 2, 3])
-    assert a.dtype == np.int64 and len(set(a.tolist())) == 4 and (a >= 0).all()
-    assert np.array_equal(a[2:], st.run_seeds(7, 3, 2, [2, 3]))
-    assert not np.array_equal(a, st.run_seeds(8, 3, 2, [0, 1, 2, 3]))
-    assert not np.array_equal(a, st.run_seeds(7, 3, 1, [0, 1, 2, 3]))
+def test_noise_seeds_depend_on_identity_only() -> None:
+    a = st.noise_seed(7, 3)
+    assert 0 <= a < 2**63 and a == st.noise_seed(7, 3)
+    assert len({a, st.noise_seed(8, 3), st.noise_seed(7, 4)}) == 3
+
+
+def test_noisy_rows_whatever_the_chunking() -> None:
+    """Each robot senses noise keyed by (scene seed, start id): the same run whichever
+    chunk it lands in, and the noise does change the runs."""
+    kw: dict[str, Any] = {"parameters": {"robot.sensor_noise": [0.0, 0.05]}, "duration": 4.0,
+                          "dt": 0.02, "starts": {"kind": "grid",
+                                                 "region": [[-0.6, -1.6], [0.6, -1.0]],
+                                                 "nx": 3, "ny": 2}}
+    big, small = plan(**kw), plan(**kw, chunk_robots=2, task_seconds=0.01)
+    assert len(small.tasks) > len(big.tasks)
+    got = rows(big)
+    assert got == rows(small)
+    by_point: dict[int, list[Any]] = {}
+    for r in got:
+        by_point.setdefault(r[1], []).append(r)
+    assert by_point[0] != by_point[1]  # noise 0.05 moves the robots
 
 
 def test_timeouts_run_the_whole_duration() -> None:
@@ -288,9 +306,12 @@ def test_timeouts_run_the_whole_duration() -> None:
     assert res.robot_steps == 50 and res.columns["stuck_kind"] == [None]
 
 
-def test_stuck_kinds_is_the_hook_for_the_classifier() -> None:
+def test_stuck_kinds_come_from_the_sim() -> None:
     world = sim.build_world(resolve_scene("fig4_holonomic_trapped_kt0"))
-    assert st.stuck_kinds(world, sim.initial_state(world, [[0, -1], [0, -1.2]])) == [None, None]
+    res = sim.simulate(world, 20.0, 0.02)
+    assert res.final.outcome[0] == sim.STUCK
+    names, miss = st.stuck_kinds(world, res.final)
+    assert names == ["saddle"] and np.isnan(miss[0])
 
 
 def test_summary_adds_stuck_kinds_once_present() -> None:

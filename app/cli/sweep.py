@@ -79,7 +79,8 @@ def table_schema(keys: Iterable[str]) -> Any:
     fields += [pa.field("start", pa.int64()), pa.field("seed", pa.int64()),
                pa.field("x", pa.float64()), pa.field("y", pa.float64()),
                pa.field("outcome", pa.string()), pa.field("stuck_kind", pa.string()),
-               pa.field("time", pa.float64()), pa.field("min_clearance", pa.float64()),
+               pa.field("goal_miss", pa.float64()), pa.field("time", pa.float64()),
+               pa.field("min_clearance", pa.float64()),
                pa.field("final_x", pa.float64()), pa.field("final_y", pa.float64())]
     return pa.schema(fields)
 
