@@ -39,6 +39,8 @@ from pydantic import (
 
 __all__ = [
     "MAX_MAGNITUDE",
+    "MAX_OBSTACLES",
+    "MAX_WAYPOINTS",
     "STATIC_SCENES_DIR",
     "FieldParams",
     "Goal",
@@ -66,6 +68,10 @@ class SceneError(ValueError):
     """A scene that cannot be used; ``str(err)`` is one line naming the source and the key."""
 
 
+MAX_OBSTACLES = 200
+"""Most obstacles a scene may have (the sandbox draws every one on every update)."""
+MAX_WAYPOINTS = 1000
+"""Most waypoints a human may have."""
 MAX_MAGNITUDE = 1e9
 """Largest |value| a scene number may have: beyond it products in the field (q / r^2 near
 a centre, the Jacobian's squares) could overflow, so such input is refused up front."""
@@ -204,7 +210,7 @@ class Human(_Frozen):
     position: Vec2
     speed: NonNegative = 1.0
     """Walking speed, units/s."""
-    waypoints: tuple[Vec2, ...] = ()
+    waypoints: Annotated[tuple[Vec2, ...], Field(max_length=1000)] = ()
     """Points walked through in order; the last is where the human stops."""
     follow_distance: Positive = 2.0
     """Beyond this distance, units, the human attracts the robot."""
@@ -246,13 +252,13 @@ class Simulation(_Frozen):
 class Scene(_Frozen):
     """One scene file. ``bounds`` is ``((xmin, ymin), (xmax, ymax))`` in scene units."""
 
-    name: Annotated[str, Field(min_length=1)]
-    description: str = ""
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    description: Annotated[str, Field(max_length=20_000)] = ""
     """Markdown shown next to the scene in the sandbox."""
     bounds: tuple[Vec2, Vec2]
     field: FieldParams = FieldParams()
     goal: Goal | None = None
-    obstacles: tuple[Obstacle, ...] = ()
+    obstacles: Annotated[tuple[Obstacle, ...], Field(max_length=MAX_OBSTACLES)] = ()
     robot: Robot | None = None
     human: Human | None = None
     simulation: Simulation | None = None
@@ -371,10 +377,25 @@ def parse_scene(data: Any, source: str = "<scene>") -> Scene:
     """Validate a decoded TOML/JSON document; raise :class:`SceneError` in one line."""
     if not isinstance(data, dict):
         raise SceneError(f"{source}: <scene>: expected a table of keys, got {type(data).__name__}")
+    _check_counts(data, source)
     try:
         return Scene.model_validate(data)
     except ValidationError as err:
         raise SceneError(_one_line(err, source)) from None
+
+
+def _check_counts(data: dict[str, Any], source: str) -> None:
+    """Refuse absurd list lengths before validation costs anything (a 1 MB file can hold
+    tens of thousands of obstacles)."""
+    obstacles = data.get("obstacles")
+    if isinstance(obstacles, list | tuple) and len(obstacles) > MAX_OBSTACLES:
+        raise SceneError(f"{source}: obstacles: {len(obstacles)} obstacles, at most "
+                         f"{MAX_OBSTACLES} are allowed")
+    human = data.get("human")
+    waypoints = human.get("waypoints") if isinstance(human, dict) else None
+    if isinstance(waypoints, list | tuple) and len(waypoints) > MAX_WAYPOINTS:
+        raise SceneError(f"{source}: human.waypoints: {len(waypoints)} waypoints, at most "
+                         f"{MAX_WAYPOINTS} are allowed")
 
 
 def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: str) -> Scene:
@@ -390,6 +411,8 @@ def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: st
         raise SceneError(f"{source}: <file>: invalid TOML: {err}") from None
     except json.JSONDecodeError as err:
         raise SceneError(f"{source}: <file>: invalid JSON: {err}") from None
+    except RecursionError:
+        raise SceneError(f"{source}: <file>: nested too deeply to be a scene") from None
     return parse_scene(data, source)
 
 

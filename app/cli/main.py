@@ -103,13 +103,21 @@ def _add_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=port_number, default=8080)
     p.add_argument("--shared", action="store_true",
                    help="one scene for every browser tab (default: one sandbox per tab)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                   help="also accept pages and websockets from this origin or host name, "
+                   "e.g. a reverse proxy's https://lab.school.example (repeatable); by "
+                   "default only this server's own address and local names are accepted")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes that compute the field (default: one per core; "
+                   "0 computes in the server process)")
 
 
 def _serve(args: argparse.Namespace) -> int:
     from app.sandbox.server import ServeError, serve
 
     try:
-        return serve(scene=args.scene, host=args.host, port=args.port, shared=args.shared)
+        return serve(scene=args.scene, host=args.host, port=args.port, shared=args.shared,
+                     allow_origins=tuple(args.allow_origin), workers=args.workers)
     except ServeError as err:
         raise UsageError(str(err)) from None
 

@@ -12,8 +12,8 @@ takes the latest state: latest wins per tab), and the pool serves requests first
 first served, so every tab gets its turn (round robin over the busy tabs). When many tabs
 are busy at once :meth:`ComputePool.budget` lowers the surface resolution and the
 streamline density for everybody alike, so the rate per tab stays up (coarser, never
-starved). A worker that dies (killed, out of memory) breaks the executor: the pool
-replaces it and the requests in flight are sent again, so their tabs redraw.
+starved). A worker that dies (killed, out of memory) is replaced and its request sent
+again, so its tab redraws.
 
 Nothing here imports viser: workers load numpy, scipy and qhcore only.
 """
@@ -26,9 +26,9 @@ import os
 import signal
 import threading
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from multiprocessing.context import SpawnContext
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +38,7 @@ from app.sandbox.surface import HeightMap, build_surface, grid_shape, hot_colour
 from qhcore.field import CompiledField, compile_field, sample_grid
 from qhcore.scene import Scene
 
-__all__ = ["ComputePool", "FieldFrame", "FieldRequest", "compute_frame"]
+__all__ = ["ComputePool", "FieldFrame", "FieldRequest", "PoolClosed", "compute_frame"]
 
 
 @dataclass(frozen=True)
@@ -108,20 +108,57 @@ def _lift_lines(f: CompiledField, hm: HeightMap, seg: NDArray[np.float32],
     return pts, hot_colours((ls - lo) / max(hi - lo, 1e-9))
 
 
-def _worker_init() -> None:
+def _serve_requests(conn: Connection) -> None:
+    """A worker process: answer :class:`FieldRequest`s on ``conn`` until it closes.
+
+    A request that fails is answered with the error's text (the worker lives on)."""
     # Ctrl-C reaches the whole process group: the server shuts the workers down itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from app.sandbox.allocator import keep_freed_memory
-
-    keep_freed_memory()
-
-
-def _warm_up() -> int:
-    """A first small task (imports, allocator) so a tab's first update is not the slow one."""
     from qhcore.scene import resolve_scene
 
+    keep_freed_memory()
+    # warm up (imports, caches, allocator) so a tab's first update is not the slow one
     compute_frame(FieldRequest(resolve_scene("fig4_holonomic_go_round"), 400, "phi", 1.0, 4))
-    return os.getpid()
+    while True:
+        try:
+            req = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            reply: FieldFrame | str = compute_frame(req)
+        except Exception as exc:  # a scene the core cannot draw: say so, stay alive
+            reply = f"{type(exc).__name__}: {exc}"
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):
+            return
+
+
+class _Worker:
+    """One worker process and the pipe to it (only its end is open in the child, so a
+    worker that dies mid-reply reads as EOF here instead of a hang)."""
+
+    def __init__(self, ctx: SpawnContext) -> None:
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_serve_requests, args=(child,), daemon=True,
+                                   name="qh-sandbox-compute")
+        self.process.start()
+        child.close()
+
+    def call(self, req: FieldRequest) -> FieldFrame | str:
+        self.conn.send(req)
+        reply: FieldFrame | str = self.conn.recv()
+        return reply
+
+    def stop(self) -> None:
+        if self.process.is_alive():
+            self.process.terminate()
+        self.conn.close()
+
+
+class PoolClosed(RuntimeError):
+    """The pool was closed while a request waited (the server is stopping)."""
 
 
 MIN_VERTICES = 1600
@@ -135,17 +172,21 @@ class ComputePool:
     """Worker processes computing :class:`FieldFrame`s for every sandbox of a server.
 
     ``workers=0`` computes in the calling thread (no processes: tests, tiny machines).
+    A request takes the first idle worker; requests waiting for one are served in the
+    order they came (a condition variable wakes its oldest waiter first).
     """
 
     workers: int | None = None
     """Worker processes; None: one per core."""
-    _executor: ProcessPoolExecutor | None = field(default=None, init=False, repr=False)
-    _generation: int = field(default=0, init=False)
-    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
+    _idle: list[_Worker] = field(default_factory=list, init=False, repr=False)
+    _all: list[_Worker] = field(default_factory=list, init=False, repr=False)
+    _cond: threading.Condition = field(default_factory=threading.Condition, init=False,
+                                       repr=False)
     _last_request: dict[int, float] = field(default_factory=dict, init=False, repr=False)
     _closed: bool = field(default=False, init=False)
+    _started: bool = field(default=False, init=False)
     restarts: int = field(default=0, init=False)
-    """How often a broken executor (a dead worker) was replaced."""
+    """How many dead workers were replaced."""
 
     def __post_init__(self) -> None:
         if self.workers is None:
@@ -156,45 +197,28 @@ class ComputePool:
         return int(self.workers or 0)
 
     def start(self) -> None:
-        """Start the workers now (else on the first request) and warm them up."""
-        if self.n_workers == 0:
-            return
-        ex, _ = self._current()
-        for _ in range(self.n_workers):
-            ex.submit(_warm_up)
-
-    def _current(self) -> tuple[ProcessPoolExecutor, int]:
-        with self._lock:
-            if self._closed:
-                raise RuntimeError("the compute pool is closed")
-            if self._executor is None:
-                self._executor = ProcessPoolExecutor(
-                    max_workers=self.n_workers, mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_worker_init)
-            return self._executor, self._generation
-
-    def _replace(self, generation: int) -> None:
-        """Swap a broken executor for a new one (once per breakage, whoever notices)."""
-        with self._lock:
-            if self._generation != generation or self._closed:
+        """Start the workers now (else on the first request); they warm up on their own."""
+        with self._cond:
+            if self._started or self._closed or self.n_workers == 0:
                 return
-            old, self._executor = self._executor, None
-            self._generation += 1
-            self.restarts += 1
-        if old is not None:
-            old.shutdown(wait=False, cancel_futures=True)
+            self._started = True
+            ctx = multiprocessing.get_context("spawn")  # never fork a threaded server
+            for _ in range(self.n_workers):
+                w = _Worker(ctx)
+                self._all.append(w)
+                self._idle.append(w)
+            self._cond.notify_all()
 
     def worker_pids(self) -> list[int]:
         """Process ids of the live workers (for tests and the benchmark)."""
-        with self._lock:
-            ex = self._executor
-        procs = getattr(ex, "_processes", None) or {}
-        return sorted(p.pid for p in procs.values() if p.is_alive() and p.pid is not None)
+        with self._cond:
+            return sorted(w.process.pid for w in self._all
+                          if w.process.is_alive() and w.process.pid is not None)
 
     def busy_tabs(self, now: float | None = None) -> int:
         """Tabs that asked for a frame within the last :data:`BUSY_WINDOW_S` seconds."""
         now = time.monotonic() if now is None else now
-        with self._lock:
+        with self._cond:
             return sum(now - t < BUSY_WINDOW_S for t in self._last_request.values())
 
     def budget(self, n_vertices: int, density: int, busy: int) -> tuple[int, int]:
@@ -215,46 +239,70 @@ class ComputePool:
         dens = density if density == 0 else max(4, min(density, round(density * math.sqrt(share))))
         return int(vertices), int(dens)
 
+    def _take(self) -> _Worker:
+        with self._cond:
+            while not self._idle and not self._closed:
+                self._cond.wait()
+            if self._closed:
+                raise PoolClosed("the compute pool is closed")
+            return self._idle.pop(0)
+
+    def _give_back(self, worker: _Worker) -> None:
+        with self._cond:
+            if self._closed:
+                return
+            self._idle.append(worker)
+            self._cond.notify()
+
+    def _replace(self, dead: _Worker) -> _Worker:
+        dead.stop()
+        with self._cond:
+            if self._closed:
+                raise PoolClosed("the compute pool is closed")
+            fresh = _Worker(multiprocessing.get_context("spawn"))
+            self._all = [fresh if w is dead else w for w in self._all]
+            self.restarts += 1
+            return fresh
+
     def compute(self, req: FieldRequest, tab: int = 0) -> FieldFrame:
         """The frame for ``req``, computed by a worker; blocks the calling (loop) thread.
-        A worker death on the way is repaired and the request sent again."""
-        with self._lock:
+        A worker that dies on the way is replaced and the request sent again; a scene
+        the core cannot draw raises RuntimeError with the worker's message."""
+        with self._cond:
             self._last_request[tab] = time.monotonic()
         if self.n_workers == 0:
             return compute_frame(req)
-        last: BaseException | None = None
-        for _ in range(3):
-            ex, gen = self._current()
-            try:
-                fut: Future[FieldFrame] = ex.submit(compute_frame, req)
-                return fut.result()
-            except BrokenProcessPool as err:
-                last = err
-                self._replace(gen)
-            except RuntimeError as err:  # submit after shutdown: the executor was replaced
-                if self._closed:
-                    raise
-                last = err
-        raise RuntimeError(f"the compute workers keep failing: {last}")
+        self.start()
+        worker = self._take()
+        try:
+            for _ in range(3):
+                try:
+                    reply = worker.call(req)
+                except (EOFError, OSError):
+                    if self._closed:
+                        raise PoolClosed("the compute pool is closed") from None
+                    worker = self._replace(worker)
+                    continue
+                if isinstance(reply, str):
+                    raise RuntimeError(f"the field could not be computed: {reply}")
+                return reply
+            raise RuntimeError("the compute workers keep dying")
+        finally:
+            self._give_back(worker)
 
     def forget(self, tab: int) -> None:
         """A tab is gone: it no longer counts as busy."""
-        with self._lock:
+        with self._cond:
             self._last_request.pop(tab, None)
 
     def close(self) -> None:
-        """Stop the workers at once (requests in flight fail; their loops are ending)."""
-        with self._lock:
+        """Stop the workers at once (requests in flight raise :class:`PoolClosed`)."""
+        with self._cond:
             self._closed = True
-            ex, self._executor = self._executor, None
-        if ex is None:
-            return
-        procs = list((getattr(ex, "_processes", None) or {}).values())
-        ex.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-        deadline = time.monotonic() + 1.0
-        for p in procs:
-            p.join(max(0.0, deadline - time.monotonic()))
-
+            workers, self._all, self._idle = self._all, [], []
+            self._cond.notify_all()
+        for w in workers:
+            w.stop()
+        deadline = time.monotonic() + 0.5
+        for w in workers:
+            w.process.join(max(0.0, deadline - time.monotonic()))

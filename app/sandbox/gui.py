@@ -191,6 +191,25 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
     )
 
 
+def load_upload(name: str, content: bytes) -> Scene:
+    """The scene in an uploaded file (what *Upload scene* does with it): ``.toml`` or
+    ``.json`` only, at most :data:`MAX_UPLOAD_BYTES`, parsed without touching the disk and
+    never evaluated (tomllib / json). Raises :class:`SceneError` in one line.
+
+    >>> load_upload("a.txt", b"")
+    Traceback (most recent call last):
+    ...
+    qhcore.scene.SceneError: a.txt: <file>: expected a .toml or .json scene file
+    """
+    suffix = Path(name).suffix.lower()
+    if suffix not in (".toml", ".json"):
+        raise SceneError(f"{name}: <file>: expected a .toml or .json scene file")
+    if len(content) > MAX_UPLOAD_BYTES:
+        raise SceneError(f"{name}: <file>: {len(content) / 1e6:.1f} MB is over the "
+                         f"{MAX_UPLOAD_BYTES / 1e6:.1f} MB limit for scene files")
+    return parse_scene_text(content, "toml" if suffix == ".toml" else "json", name)
+
+
 def limit_uploads(gui: viser.GuiApi, upload: viser.GuiUploadButtonHandle,
                   state: SandboxState) -> None:
     """Refuse an upload over :data:`MAX_UPLOAD_BYTES` as soon as it announces itself.
@@ -378,13 +397,8 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
     def _(event: viser.GuiEvent[viser.GuiUploadButtonHandle]) -> None:
         f = event.target.value
         name = Path(f.name).name or "upload"
-        suffix = Path(name).suffix.lower()
-        if suffix not in (".toml", ".json"):
-            state.set_message(f"Upload rejected: {name}: expected a .toml or .json scene "
-                              "file; the current scene is kept.")
-            return
         try:
-            scene = parse_scene_text(f.content, "toml" if suffix == ".toml" else "json", name)
+            scene = load_upload(name, f.content)
         except SceneError as err:
             state.set_message(f"Upload rejected: {err}; the current scene is kept.")
             return

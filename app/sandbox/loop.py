@@ -22,7 +22,7 @@ import viser
 
 from app.sandbox import draw
 from app.sandbox.analysis import CriticalPoint
-from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest
+from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest, PoolClosed
 from app.sandbox.gui import (
     GuiHandles,
     legend_html,
@@ -117,7 +117,11 @@ class SandboxLoop(threading.Thread):
                 break
             try:
                 self.pass_once()
+            except PoolClosed:
+                break  # the server is stopping
             except Exception as exc:  # keep the sandbox alive; show the problem in the panel
+                if self.state.closed:
+                    break
                 what = f"{type(exc).__name__}: {exc}"[:160]
                 if what != last_error:  # one traceback per distinct error, not one a frame
                     traceback.print_exc()

@@ -14,7 +14,9 @@ any Host header, and answers a client's ``ShareUrlRequest`` by opening its share
   ``--allow-origin``. (Browsers always send Origin on a websocket handshake; a request
   without one is not a page's, so it passes.) Refusals are 403 with a one-line reason.
   Incoming websocket messages are capped at :data:`MAX_INCOMING_MESSAGE_BYTES` (the
-  browser sends uploads in 512 KiB parts), so one message cannot take 50 MB.
+  browser sends uploads in 512 KiB parts), so one message cannot take 50 MB, and each
+  connection is read at most :data:`MESSAGES_PER_S` messages a second after a burst, so
+  a client flooding the server slows itself, not the other tabs.
 * :func:`disable_share_tunnel` removes viser's share handlers and replaces
   ``request_share_url``: no client message, button or option opens an outbound
   connection.
@@ -26,11 +28,13 @@ for the duration of that constructor only (under a lock), which is where viser c
 
 from __future__ import annotations
 
+import asyncio
 import http
 import ipaddress
 import logging
 import socket
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -206,9 +210,39 @@ class AccessPolicy:
                 return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {reason}\n")
             if (request.headers.get("Upgrade") or "").lower() == "websocket":
                 connection.protocol.max_message_size = MAX_INCOMING_MESSAGE_BYTES
+                connection.recv = _throttled(connection.recv)  # type: ignore[method-assign]
             return None if inner is None else inner(connection, request)
 
         return process_request
+
+
+MESSAGES_PER_S = 300.0
+"""Sustained rate of messages a client may send (a browser sends camera reports, drags
+and slider moves at well under 150/s); a faster client is read more slowly."""
+MESSAGE_BURST = 600
+"""Messages a client may send at once before the rate applies."""
+
+
+def _throttled(recv: Callable[..., Any]) -> Callable[..., Any]:
+    """A connection's ``recv`` behind a token bucket: beyond :data:`MESSAGES_PER_S` the
+    server waits before reading that connection's next message, so a flooding client is
+    slowed by TCP back-pressure while every other connection is read as usual."""
+    tokens = float(MESSAGE_BURST)
+    last = time.monotonic()
+
+    async def recv_throttled(*args: Any, **kwargs: Any) -> Any:
+        nonlocal tokens, last
+        message = await recv(*args, **kwargs)
+        now = time.monotonic()
+        tokens = min(float(MESSAGE_BURST), tokens + (now - last) * MESSAGES_PER_S)
+        last = now
+        if tokens < 1.0:
+            await asyncio.sleep((1.0 - tokens) / MESSAGES_PER_S)
+            tokens, last = 1.0, time.monotonic()
+        tokens -= 1.0
+        return message
+
+    return recv_throttled
 
 
 _SERVE_PATCH = threading.Lock()

@@ -180,7 +180,31 @@ class SandboxServer:
         for sb in boxes:
             sb.close()
         self.pool.close()  # loops waiting for a frame wake up and end
+        self._drop_connections()
         self.server.stop()
+
+    def _drop_connections(self) -> None:
+        """Abort every client's connection at once. viser's own stop closes them politely
+        and waits up to 6 s for a tab that is not reading (its send buffer full); a
+        stopping server owes a tab no goodbye (the page reconnects when it comes back)."""
+        ws = self.server._websock_server
+        loop = ws._background_event_loop
+        if loop is None or loop.is_closed():
+            return
+        done = threading.Event()
+
+        def abort_all() -> None:
+            for conn in list(ws._live_connections.values()):
+                transport = getattr(conn, "transport", None)
+                if transport is not None:
+                    transport.abort()
+            done.set()
+
+        try:
+            loop.call_soon_threadsafe(abort_all)
+        except RuntimeError:  # the loop has just stopped
+            return
+        done.wait(0.5)
 
 
 def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,

@@ -1,0 +1,142 @@
+"""The compute pool: frames from worker processes equal the inline ones, every tab gets its
+turn, a dead worker is replaced and its tab redraws, a tab that leaves leaves nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from app.sandbox.compute import MIN_VERTICES, ComputePool, FieldRequest, compute_frame
+from app.sandbox.server import SandboxServer
+from app.sandbox.wire import WireClient, has_surface
+from qhcore.scene import resolve_scene
+
+
+def _request(k_t: float = 0.5, n: int = 2500) -> FieldRequest:
+    scene = resolve_scene("fig4_holonomic_go_round")
+    scene = scene.with_updates(field={**scene.field.model_dump(), "k_t": k_t})
+    return FieldRequest(scene, n, "phi", 1.0, 6)
+
+
+@pytest.fixture(scope="module")
+def pool() -> ComputePool:
+    p = ComputePool(workers=2)
+    p.start()
+    yield p  # type: ignore[misc]
+    p.close()
+
+
+def test_a_worker_frame_is_the_inline_frame(pool: ComputePool) -> None:
+    req = _request()
+    a, b = compute_frame(req), pool.compute(req)
+    assert a.surface_glb == b.surface_glb
+    assert np.array_equal(a.line_points, b.line_points)
+    assert [(c.kind, c.position) for c in a.critical] == [(c.kind, c.position)
+                                                          for c in b.critical]
+    assert len(set(pool.worker_pids()) - {os.getpid()}) == 2
+
+
+def test_every_tab_gets_its_turn(pool: ComputePool) -> None:
+    """Six tabs asking as fast as they can through two workers: first come, first served,
+    one request in flight per tab, so nobody is starved."""
+    served: Counter[int] = Counter()
+    stop = time.monotonic() + 4.0
+
+    def tab(i: int) -> None:
+        while time.monotonic() < stop:
+            pool.compute(_request(0.1 * i), tab=i)
+            served[i] += 1
+
+    threads = [threading.Thread(target=tab, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    counts = [served[i] for i in range(6)]
+    assert min(counts) >= 3 and max(counts) <= 2 * min(counts) + 2, counts
+
+
+def test_budget_is_coarser_for_everybody_while_many_are_busy() -> None:
+    p = ComputePool(workers=2)
+    assert p.budget(14400, 8, busy=1) == (14400, 8)
+    assert p.budget(14400, 8, busy=4) == (14400, 8)
+    v10, d10 = p.budget(14400, 8, busy=10)
+    v29, d29 = p.budget(14400, 8, busy=29)
+    assert MIN_VERTICES <= v29 < v10 < 14400 and 4 <= d29 <= d10 < 8
+    assert p.budget(14400, 0, busy=29)[1] == 0  # streamlines off stay off
+
+
+def test_killed_workers_are_replaced() -> None:
+    p = ComputePool(workers=2)
+    try:
+        p.compute(_request())
+        before = p.worker_pids()
+        for pid in before:
+            os.kill(pid, signal.SIGKILL)
+        for k_t in (0.7, 0.8):  # each request meets a dead worker and repairs it
+            assert p.compute(_request(k_t)).critical
+        after = p.worker_pids()
+        assert p.restarts == 2 and set(after).isdisjoint(before) and len(after) == 2
+    finally:
+        p.close()
+    assert p.worker_pids() == []
+
+
+def test_a_scene_the_core_cannot_draw_is_an_error_not_a_dead_worker() -> None:
+    p = ComputePool(workers=1)
+    try:
+        bad = FieldRequest(resolve_scene("fig4_holonomic_go_round"), -5, "phi", 1.0, 4)
+        with pytest.raises(RuntimeError, match="could not be computed"):
+            p.compute(bad)
+        assert p.compute(_request()).critical and p.restarts == 0
+    finally:
+        p.close()
+
+
+def test_a_tab_redraws_after_its_worker_dies() -> None:
+    srv = SandboxServer(port=0, workers=1)
+    c = WireClient(srv.url)
+    try:
+        c.hello()
+        c.until(has_surface)
+        c.drain(0.5)
+        for pid in srv.pool.worker_pids():
+            os.kill(pid, signal.SIGKILL)
+        c.set_gui("k_t (vortex)", 0.75)
+        c.until(has_surface, timeout=60)
+        (sb,) = srv.sandboxes.values()
+        assert sb.state.scene.field.k_t == 0.75 and sb.state.message == ""
+        assert srv.pool.restarts >= 1
+    finally:
+        c.close()
+        srv.stop()
+
+
+def _loops() -> list[str]:
+    return [t.name for t in threading.enumerate() if t.name.startswith("qh-sandbox-loop")]
+
+
+def test_a_tab_that_leaves_mid_update_leaves_nothing_behind() -> None:
+    srv = SandboxServer(port=0, workers=1)
+    try:
+        for _ in range(3):
+            c = WireClient(srv.url)
+            c.hello()
+            c.until(has_surface)
+            c.set_gui("k_t (vortex)", 1.5)  # an update is on its way ...
+            c.close()                      # ... and the tab is gone
+        t0 = time.monotonic()
+        while (srv.sandboxes or _loops()) and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        assert srv.sandboxes == {} and _loops() == []
+        assert srv.pool.busy_tabs(time.monotonic() + 10) == 0
+        assert srv.pool._last_request == {}
+        assert srv.server.get_clients() == {}
+    finally:
+        srv.stop()
