@@ -9,13 +9,33 @@ perp(x, y) = (-y, x),
          + k_g (g - p) / r^2                                harmonic goal, eq. 3/4
            or k_g (1 - exp(-k r^2)) / r * (g - p) / r       quasi-harmonic goal, eq. 5
 
+         + human term (scenes with a [human]; see below)
+
 and v = -grad(Phi) for the vortex-free part. Every function takes points of shape
 ``(..., 2)`` and is vectorised over the leading axes; a float32 input is computed in
 float32 (the display grid), anything else in float64.
 
-Singular points: within ``core_radius`` of an obstacle centre (or of a harmonic goal) the
-distance is clipped to ``core_radius``, so values there are finite but not the field's;
-use :func:`inside_obstacles` to mask bodies.
+The human term (:class:`HumanTerm`, the robot's command relative to the human, as
+:func:`qhcore.human.human_command` defines it but *without* its ``+ v_human``): for the
+human at h, r = |p - h|, e_h = (h - p) / r, follow distance D_f, safety distance D_s and
+the band radii D_a = D_f - SETTLE_FRACTION (D_f - D_s), D_r = D_s + SETTLE_FRACTION (D_f - D_s)
+(:func:`human_band`),
+
+    v_h(p) = f(r) e_h,   f(r) = k_h (1 - exp(-k_a rho^2)) / rho,  rho = r - D_a   (r > D_a)
+                              = 0                                    (D_r <= r <= D_a)
+                              = -q_h (1 / r - 1 / D_r)                (r < D_r, a source)
+
+(:func:`human_speed`; f > 0 attracts). Phi_h(r) = integral of f dr, zero in the band:
+(k_h / 2) Ein(k_a rho^2) beyond D_a, -q_h (ln(r / D_r) - r / D_r + 1) inside D_r (a hill
+at the human). v_h is continuous; its Jacobian jumps on the circles D_a and D_r. In a
+human scene the goal is only the human's destination: :func:`compile_field` leaves the
+goal term out and puts the human term in (``include_human=False`` gives the scene's goal
+and no human, as :func:`qhcore.sim.build_world` wants it: the simulation adds the human's
+terms itself).
+
+Singular points: within ``core_radius`` of an obstacle centre (or of a harmonic goal, or
+of the human) the distance is clipped to ``core_radius``, so values there are finite but
+not the field's; use :func:`inside_obstacles` to mask bodies.
 
 >>> import numpy as np
 >>> from qhcore.scene import parse_scene
@@ -35,15 +55,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
-from qhcore.scene import Scene
+from qhcore.scene import Human, Scene
 
 __all__ = [
+    "SETTLE_FRACTION",
     "CompiledField",
     "GridSample",
+    "HumanTerm",
     "clearance",
     "compile_field",
     "ein",
     "grid_points",
+    "human_band",
+    "human_potential",
+    "human_speed",
+    "human_speed_and_slope",
     "inside_obstacles",
     "jacobian",
     "potential",
@@ -58,6 +84,113 @@ EULER_GAMMA = 0.5772156649015329
 _EIN_SERIES_MAX = 1e-2
 _EIN_LUT_N = 16384
 """Intervals of the float32 look-up table of Ein(s) - ln(1 + s) over u = s / (1 + s)."""
+SETTLE_FRACTION = 0.25
+"""How far inside the human's follow band (a fraction of its width) the attraction and the
+source end (see :func:`human_band` and :mod:`qhcore.human`)."""
+
+
+def human_band(follow_distance: float, safety_distance: float) -> tuple[float, float]:
+    """``(D_r, D_a)``: the source acts inside D_r, the attraction beyond D_a, units.
+
+    >>> human_band(10.0, 5.0)
+    (6.25, 8.75)
+    """
+    d_a = follow_distance - SETTLE_FRACTION * (follow_distance - safety_distance)
+    d_r = safety_distance + SETTLE_FRACTION * (follow_distance - safety_distance)
+    return d_r, d_a
+
+
+def attraction_speed(rho: ArrayLike, gain: float, k: float) -> NDArray[np.float64]:
+    """k_h (1 - exp(-k rho^2)) / rho for rho > 0 and 0 for rho <= 0, units/s: the
+    quasi-harmonic attraction of eq. 5 (speed towards its centre at distance rho)."""
+    rho = np.asarray(rho, dtype=np.float64)
+    safe = np.maximum(rho, 1e-12)
+    out = gain * -np.expm1(-k * safe * safe) / safe
+    return np.where(rho > 0, out, 0.0)
+
+
+def human_speed(r: ArrayLike, inner: float, outer: float, gain: float, k: float,
+                q: float) -> NDArray[np.float64]:
+    """f(r), the human term's speed *towards* the human at distance ``r`` > 0 (units/s):
+    the attraction beyond ``outer`` = D_a, zero in the band, -q (1/r - 1/D_r) inside
+    ``inner`` = D_r (a source). float64."""
+    r = np.asarray(r, dtype=np.float64)
+    attract = attraction_speed(r - outer, gain, k)
+    repel = np.where(r < inner, q * (1.0 / r - 1.0 / inner), 0.0)
+    return attract - repel
+
+
+@dataclass(frozen=True)
+class HumanTerm:
+    """The human's term of the field (see the module docstring): a radial field round
+    ``position`` with the band radii ``inner`` = D_r < ``outer`` = D_a."""
+
+    position: tuple[float, float]
+    """The human, units."""
+    inner: float
+    """D_r, units: the source acts inside it."""
+    outer: float
+    """D_a, units: the attraction acts beyond it."""
+    gain: float = 1.0
+    """k_h, units^2/s."""
+    k: float = 1.0
+    """k_a, 1/units^2."""
+    q: float = 1.0
+    """q_h, units^2/s."""
+
+    @classmethod
+    def from_human(cls, human: Human, position: ArrayLike | None = None) -> HumanTerm:
+        """The term of a scene's [human], at ``position`` (default: ``human.position``)."""
+        pos = human.position if position is None else np.asarray(position, float).reshape(2)
+        inner, outer = human_band(human.follow_distance, human.safety_distance)
+        return cls(position=(float(pos[0]), float(pos[1])), inner=inner, outer=outer,
+                   gain=float(human.attraction_gain), k=float(human.attraction_k),
+                   q=float(human.repulsion))
+
+    def at(self, position: ArrayLike) -> HumanTerm:
+        """The same term with the human at ``position`` (2,)."""
+        pos = np.asarray(position, dtype=np.float64).reshape(2)
+        return replace(self, position=(float(pos[0]), float(pos[1])))
+
+    def speed(self, r: ArrayLike) -> NDArray[np.float64]:
+        """f(r) (:func:`human_speed`), units/s towards the human."""
+        return human_speed(r, self.inner, self.outer, self.gain, self.k, self.q)
+
+
+def human_speed_and_slope(
+    term: HumanTerm, r: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(f(r), f'(r))`` of the human term at distances ``r`` > 0, float64. f' jumps on
+    the circles D_r (from q_h / D_r^2 to 0) and D_a (from 0 to k_h k_a); exactly on
+    them it is the band's, 0."""
+    r = np.asarray(r, dtype=np.float64)
+    rho = r - term.outer
+    pos = rho > 0
+    safe = np.where(pos, rho, 1.0)
+    s = term.k * safe * safe
+    em1 = np.expm1(-s)
+    f = np.where(pos, -term.gain * em1 / safe, 0.0)
+    # f' = k_h (2 k e^-s - (1 - e^-s) / rho^2) = k_h k (1 - 3 s / 2 + ...) for small s.
+    df = np.where(s < 1e-8, term.gain * term.k * (1.0 - 1.5 * s),
+                  term.gain * (2.0 * term.k * (em1 + 1.0) + em1 / (safe * safe)))
+    df = np.where(pos, df, 0.0)
+    inside = r < term.inner
+    if inside.any():
+        ri = np.where(inside, r, 1.0)
+        f = np.where(inside, -term.q * (1.0 / ri - 1.0 / term.inner), f)
+        df = np.where(inside, term.q / (ri * ri), df)
+    return f, df
+
+
+def human_potential(term: HumanTerm, r: ArrayLike) -> NDArray[np.float64]:
+    """Phi_h(r) = integral of f dr (so v_h = -grad Phi_h), zero in the band, float64:
+    (k_h / 2) Ein(k_a rho^2) beyond D_a, -q_h (ln(r / D_r) - r / D_r + 1) inside D_r."""
+    r = np.asarray(r, dtype=np.float64)
+    rho = np.maximum(r - term.outer, 0.0)
+    phi = 0.5 * term.gain * np.asarray(ein(term.k * rho * rho), dtype=np.float64)
+    t = np.minimum(r, term.inner) / term.inner
+    phi -= term.q * (np.log(t) - t + 1.0)
+    return phi
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +216,8 @@ class CompiledField:
     k: float = 1.0
     core_radius: float = 1e-9
     """Distances to a singular centre are clipped to this, units."""
+    human: HumanTerm | None = None
+    """The human's term (human scenes; see the module docstring), or None."""
 
     @property
     def n_obstacles(self) -> int:
@@ -93,13 +228,29 @@ class CompiledField:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
-def compile_field(scene: Scene, *, k_t: float | None = None) -> CompiledField:
-    """Arrays for a scene; ``k_t`` overrides ``scene.field.k_t``."""
+def compile_field(
+    scene: Scene, *, k_t: float | None = None, include_human: bool = True,
+    human_position: ArrayLike | None = None,
+) -> CompiledField:
+    """Arrays for a scene; ``k_t`` overrides ``scene.field.k_t``.
+
+    A scene with a [human] gives uniform flow + obstacles + the human term (at
+    ``human_position``, default ``scene.human.position``; the sandbox passes the walking
+    human's position) and no goal term: the goal is the human's destination, not the
+    robot's. ``include_human=False`` gives the scene's goal term and no human term (what
+    :func:`qhcore.sim.build_world` compiles: the simulation adds the human's terms).
+    """
+    if human_position is not None and scene.human is None:
+        raise ValueError("human_position: the scene has no [human]")
     n = len(scene.obstacles)
     centres = np.array([o.position for o in scene.obstacles], dtype=np.float64).reshape(n, 2)
     a = math.radians(scene.field.uniform_angle_deg)
     u = scene.field.uniform_speed
+    human = None
     goal = scene.goal
+    if scene.human is not None and include_human:
+        human = HumanTerm.from_human(scene.human, human_position)
+        goal = None
     return CompiledField(
         centres=centres,
         q=np.array([o.q for o in scene.obstacles], dtype=np.float64),
@@ -113,6 +264,7 @@ def compile_field(scene: Scene, *, k_t: float | None = None) -> CompiledField:
         k_g=1.0 if goal is None else goal.k_g,
         k=1.0 if goal is None else goal.k,
         core_radius=1e-9 * max(scene.extent, 1e-12),
+        human=human,
     )
 
 
@@ -171,7 +323,43 @@ def velocity(
         h *= dtype.type(field.k_g)
         vx -= h * ex
         vy -= h * ey
+    if field.human is not None:
+        hx = x - dtype.type(field.human.position[0])
+        hy = y - dtype.type(field.human.position[1])
+        r = hx * hx
+        r += hy * hy
+        np.sqrt(r, out=r)
+        h = _human_h(field.human, r, field.core_radius)
+        vx -= h * hx
+        vy -= h * hy
     return np.stack((vx, vy), axis=-1).reshape(*shape, 2)
+
+
+def _human_h(term: HumanTerm, r: NDArray[np.floating], core: float) -> NDArray[np.floating]:
+    """H = f(r) / r of the human term (v_h = -H (p - h)) in r's dtype, without masks:
+    f = k_h k_a rho g(k_a rho^2) with rho = max(r - D_a, 0), g(s) = (1 - e^-s) / s (s
+    floored at a tiny value, where expm1 is exact), minus q_h max(D_r - r, 0) / (r D_r).
+    ``r`` (distances to the human) is overwritten: clipped to ``core``."""
+    f = r.dtype.type
+    np.maximum(r, f(core), out=r)
+    rho = r - f(term.outer)
+    np.maximum(rho, f(0.0), out=rho)
+    s = rho * rho
+    s *= f(term.k)
+    np.maximum(s, f(1e-30), out=s)
+    g = np.negative(s)
+    np.expm1(g, out=g)  # e^-s - 1 = -s g(s)
+    g /= s
+    g *= rho
+    g *= f(term.gain * term.k)  # -f_attraction
+    rep = np.subtract(f(term.inner), r)
+    np.maximum(rep, f(0.0), out=rep)
+    rep /= r
+    rep *= f(term.q / term.inner)  # f_source = -rep
+    g += rep  # -f
+    g /= r
+    np.negative(g, out=g)
+    return g
 
 
 _BROADCAST_MAX = 1 << 14
@@ -344,7 +532,37 @@ def potential(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
             r2 *= dtype.type(field.k)
             e = _ein_fast32(r2) if dtype == np.float32 else ein(r2)
             phi += dtype.type(0.5 * field.k_g) * e.astype(dtype, copy=False)
+    if field.human is not None:
+        np.subtract(x, dtype.type(field.human.position[0]), out=dx)
+        np.multiply(dx, dx, out=r2)
+        np.subtract(y, dtype.type(field.human.position[1]), out=dx)
+        dx *= dx
+        r2 += dx
+        np.sqrt(r2, out=r2)
+        phi += _human_phi(field.human, r2, field.core_radius)
     return phi.reshape(shape)
+
+
+def _human_phi(term: HumanTerm, r: NDArray[np.floating], core: float) -> NDArray[np.floating]:
+    """Phi_h(r) in r's dtype without masks (float32: Ein from the look-up table); ``r`` is
+    not modified. (k_h / 2) Ein(k_a rho^2), rho = max(r - D_a, 0), minus
+    q_h (ln t - t + 1), t = min(max(r, core), D_r) / D_r."""
+    f = r.dtype.type
+    rho = r - f(term.outer)
+    np.maximum(rho, f(0.0), out=rho)
+    rho *= rho
+    rho *= f(term.k)
+    e = _ein_fast32(rho) if r.dtype == np.float32 else ein(rho)
+    e = e.astype(r.dtype, copy=False)
+    e *= f(0.5 * term.gain)
+    t = np.clip(r, f(core), f(term.inner))
+    t *= f(1.0 / term.inner)
+    lt = np.log(t)
+    lt -= t
+    lt += f(1.0)
+    lt *= f(term.q)
+    e -= lt
+    return e
 
 
 def jacobian(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
@@ -402,14 +620,29 @@ def jacobian(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
         jac[..., 0, 1] += b * ex * ey
         jac[..., 1, 0] += b * ex * ey
         jac[..., 1, 1] += a + b * ey * ey
+    if field.human is not None:
+        # v = -(f / r) e, e = p - h: J = -(f / r) I - ((f' - f / r) / r^2) e e^T.
+        e = pts - np.asarray(field.human.position)
+        ex, ey = e[..., 0], e[..., 1]
+        r = np.maximum(np.sqrt(ex * ex + ey * ey), field.core_radius)
+        fr, df = human_speed_and_slope(field.human, r)
+        a = -fr / r
+        b = -(a + df) / (r * r)
+        jac[..., 0, 0] += a + b * ex * ex
+        jac[..., 0, 1] += b * ex * ey
+        jac[..., 1, 0] += b * ex * ey
+        jac[..., 1, 1] += a + b * ey * ey
     return jac
 
 
 def singular_points(field: CompiledField) -> NDArray[np.float64]:
-    """(M, 2) points where the field is singular: obstacle centres and a harmonic goal."""
+    """(M, 2) points where the field is singular: obstacle centres, a harmonic goal and
+    the human (its source), in that order."""
     pts = [field.centres]
     if field.goal is not None and field.goal_model == "harmonic":
         pts.append(np.asarray(field.goal, dtype=np.float64)[None])
+    if field.human is not None:
+        pts.append(np.asarray(field.human.position, dtype=np.float64)[None])
     return np.concatenate(pts, axis=0) if pts else np.zeros((0, 2))
 
 
@@ -593,10 +826,67 @@ def sample_grid(
             phi += e
         d *= h
         w += d
+    if field.human is not None:
+        _grid_human(field.human, xs, ys, z, w, phi, d, r, field.core_radius)
     return GridSample(
         xs=xs, ys=ys, velocity=w.view(dt).reshape(ny, nx, 2), speed=np.abs(w),
         potential=phi, inside=inside,
     )
+
+
+def _grid_human(
+    term: HumanTerm, xs: NDArray[np.floating], ys: NDArray[np.floating],
+    z: NDArray[np.complexfloating], w: NDArray[np.complexfloating],
+    phi: NDArray[np.floating], d: NDArray[np.complexfloating], r: NDArray[np.floating],
+    core: float,
+) -> None:
+    """Add the human term to the display grid's w = v_x + i v_y and Phi in place (``d``
+    and ``r`` are scratch): the attraction over the whole grid (zero inside D_a, no
+    masks), the source only in the window of nodes round the disc r < D_r."""
+    f = r.dtype.type
+    c = z.dtype.type
+    h = c(complex(*term.position))
+    np.subtract(z, h, out=d)
+    np.abs(d, out=r)
+    r -= f(term.outer)
+    np.maximum(r, f(0.0), out=r)  # rho
+    s = np.multiply(r, r)
+    s *= f(term.k)
+    np.maximum(s, f(1e-30), out=s)
+    e = _ein_fast32(s) if r.dtype == np.float32 else ein(s)
+    e *= f(0.5 * term.gain)
+    phi += e  # (k_h / 2) Ein(k_a rho^2)
+    # w += -(f / r) d with f = k_h k_a rho g(s), g(s) = (1 - e^-s) / s = -expm1(-s) / s.
+    np.negative(s, out=e)
+    np.expm1(e, out=e)
+    e /= s
+    e *= r
+    e *= f(term.gain * term.k)  # -f
+    np.abs(d, out=r)
+    np.maximum(r, f(core), out=r)
+    e /= r
+    d *= e
+    w += d
+    hx, hy = term.position
+    i0, i1 = np.searchsorted(xs, [hx - term.inner, hx + term.inner])
+    j0, j1 = np.searchsorted(ys, [hy - term.inner, hy + term.inner])
+    if i0 >= i1 or j0 >= j1:
+        return
+    win = (slice(j0, j1), slice(i0, i1))
+    rw = r[win]
+    # w += q (1 / r - 1 / D_r)+ d / r and Phi -= q (ln t - t + 1), t = min(r, D_r) / D_r.
+    t = np.minimum(rw, f(term.inner))
+    t *= f(1.0 / term.inner)
+    src = np.reciprocal(t)
+    src -= f(1.0)
+    src *= f(term.q / term.inner)
+    src /= rw
+    w[win] += (z[win] - h) * src
+    lt = np.log(t)
+    lt -= t
+    lt += f(1.0)
+    lt *= f(term.q)
+    phi[win] -= lt
 
 
 def _grid_axes(

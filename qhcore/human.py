@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qhcore.field import SETTLE_FRACTION, attraction_speed, human_band, human_speed
 from qhcore.scene import Human
 
 __all__ = [
@@ -60,8 +61,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-SETTLE_FRACTION = 0.25
-"""How far inside the band (a fraction of its width) the attraction and the source end."""
+# SETTLE_FRACTION (how far inside the band, a fraction of its width, the attraction and the
+# source end) and the radial speed f(r) are :mod:`qhcore.field`'s: the displayed field's
+# human term (without + v_human) is the same function.
 
 
 @dataclass(frozen=True)
@@ -146,27 +148,20 @@ def walk(params: HumanParams, state: HumanState, dt: float) -> HumanState:
     return HumanState(position=p, velocity=_velocity_to(params, p, target), target=target)
 
 
-def _attraction(rho: FloatArray, gain: float, k: float) -> FloatArray:
-    """k_h (1 - exp(-k rho^2)) / rho for rho >= 0 (0 at rho = 0), units/s."""
-    safe = np.maximum(rho, 1e-12)
-    out = gain * -np.expm1(-k * safe * safe) / safe
-    return np.where(rho > 0, out, 0.0)
-
-
 def human_command(params: HumanParams, p: FloatArray, h: FloatArray,
                   h_velocity: FloatArray) -> FloatArray:
     """The human's terms of the command at robot points ``p (M, 2)`` for a human at
-    ``h (2,)`` or ``(M, 2)`` walking with ``h_velocity``; returns (M, 2) units/s."""
+    ``h (2,)`` or ``(M, 2)`` walking with ``h_velocity``; returns (M, 2) units/s.
+
+    The attraction and the source are :func:`qhcore.field.human_speed` (the displayed
+    field's human term); the matching adds ``h_velocity``."""
     d = h - p
     r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
     e = d / r[:, None]
-    d_a = params.follow_distance - SETTLE_FRACTION * (
-        params.follow_distance - params.safety_distance)
-    attract = _attraction(r - d_a, params.attraction_gain, params.attraction_k)
-    d_r = params.safety_distance + SETTLE_FRACTION * (
-        params.follow_distance - params.safety_distance)
-    repel = np.where(r < d_r, params.repulsion * (1.0 / r - 1.0 / d_r), 0.0)
-    return (attract - repel)[:, None] * e + h_velocity
+    d_r, d_a = human_band(params.follow_distance, params.safety_distance)
+    f = human_speed(r, d_r, d_a, params.attraction_gain, params.attraction_k,
+                    params.repulsion)
+    return f[:, None] * e + h_velocity
 
 
 def goto_command(params: HumanParams, p: FloatArray, target: FloatArray) -> FloatArray:
@@ -174,7 +169,7 @@ def goto_command(params: HumanParams, p: FloatArray, target: FloatArray) -> Floa
     quasi-harmonic attraction, stopping smoothly on it; returns (M, 2) units/s."""
     d = target - p
     r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
-    return (_attraction(r, params.attraction_gain, params.attraction_k) / r)[:, None] * d
+    return (attraction_speed(r, params.attraction_gain, params.attraction_k) / r)[:, None] * d
 
 
 def search_command(p: FloatArray, centre: ArrayLike, radius: float, speed: float) -> FloatArray:

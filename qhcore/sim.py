@@ -162,7 +162,7 @@ def build_world(scene: Scene, *, k_t: float | None = None) -> World:
     robot = scene.robot
     if robot is None:
         raise ValueError("robot: the scene has no [robot] to simulate")
-    fld = compile_field(scene, k_t=k_t)
+    fld = compile_field(scene, k_t=k_t, include_human=False)
     human = None if scene.human is None else hm.HumanParams.from_human(scene.human)
     if human is not None:
         fld = fld.with_(goal=None)

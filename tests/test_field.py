@@ -15,6 +15,7 @@ from qhcore.field import (
     compile_field,
     ein,
     grid_points,
+    human_band,
     inside_obstacles,
     jacobian,
     potential,
@@ -252,3 +253,140 @@ def test_broadcast_and_inplace_obstacle_passes_agree(dtype: type[np.floating]) -
     bare = make([], goal=QUASI, u=0.3, angle=20.0)
     np.testing.assert_allclose(velocity(f, pts[:40], obstacle_weight=0.0),
                                velocity(bare, pts[:40]), rtol=1e-5, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- the human term
+
+HUMAN: dict[str, Any] = {"position": [0.3, -0.2], "follow_distance": 1.0,
+                         "safety_distance": 0.5, "attraction_gain": 2.0, "attraction_k": 3.0,
+                         "repulsion": 0.4, "waypoints": [[1.5, 1.5]], "speed": 0.7}
+
+
+def human_scene(obstacles: list[dict[str, Any]] | None = None, *, u: float = 0.0,
+                angle: float = 0.0, k_t: float = 0.0, goal: dict[str, Any] | None = None,
+                human: dict[str, Any] | None = None) -> Any:
+    data: dict[str, Any] = {"name": "h", "bounds": BOUNDS, "obstacles": obstacles or [],
+                            "field": {"k_t": k_t, "uniform_speed": u, "uniform_angle_deg": angle},
+                            "human": human or HUMAN}
+    if goal is not None:
+        data["goal"] = goal
+    return parse_scene(data)
+
+
+# D_r = 0.5 + 0.25 * 0.5 = 0.625 and D_a = 1 - 0.25 * 0.5 = 0.875 round (0.3, -0.2): points in
+# the source's disc, in the band, beyond D_a, and far away.
+HUMAN_R = np.array([0.01, 0.2, 0.5, 0.7, 0.8, 0.9, 1.2, 1.7])
+HUMAN_PTS = np.array([0.3, -0.2]) + HUMAN_R[:, None] * np.array([np.cos(0.7), np.sin(0.7)])
+
+
+def test_human_term_is_human_command_without_v_human() -> None:
+    from qhcore import human as hm
+
+    scene = human_scene()
+    f = compile_field(scene)
+    assert f.human is not None and f.goal is None
+    assert (f.human.inner, f.human.outer) == (0.625, 0.875) == human_band(1.0, 0.5)
+    hp = hm.HumanParams.from_human(scene.human)
+    rng = np.random.default_rng(5)
+    p = np.concatenate((HUMAN_PTS, rng.uniform(-2, 2, (500, 2))))
+    ref = hm.human_command(hp, p, np.array([0.3, -0.2]), np.array([0.5, -0.25]))
+    ref -= np.array([0.5, -0.25])  # the shown field leaves the velocity matching out
+    np.testing.assert_allclose(velocity(f, p), ref, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(velocity(f, p.astype(np.float32)), ref, rtol=2e-5, atol=2e-6)
+    # Signs and sizes on the ray (e = (cos 0.7, sin 0.7) points away from the human):
+    radial = velocity(f, HUMAN_PTS) @ np.array([np.cos(0.7), np.sin(0.7)])
+    rho = HUMAN_R - 0.875
+    attract = 2.0 * -np.expm1(-3.0 * rho**2) / rho
+    np.testing.assert_allclose(radial[:3], 0.4 * (1 / HUMAN_R[:3] - 1 / 0.625), rtol=1e-12)
+    assert np.all(radial[:3] > 0)  # inside D_r a source pushes away
+    assert np.all(radial[3:5] == 0.0)  # the band: nothing
+    np.testing.assert_allclose(radial[5:], -attract[5:], rtol=1e-12)  # beyond D_a: pulled in
+
+
+def test_human_scene_drops_the_goal_and_build_world_drops_the_human() -> None:
+    scene = human_scene(goal={"position": [1.5, 1.5]})
+    f = compile_field(scene)
+    assert f.goal is None and f.human is not None
+    bare = compile_field(scene, include_human=False)  # what qhcore.sim.build_world compiles
+    assert bare.human is None and bare.goal == (1.5, 1.5)
+    # The goal is the human's destination, not the robot's: not in the shown field.
+    np.testing.assert_array_equal(velocity(f, HUMAN_PTS), velocity(compile_field(human_scene()),
+                                                                   HUMAN_PTS))
+    assert np.abs(velocity(bare, HUMAN_PTS)).min() > 0  # the goal's pull, no band
+    moved = compile_field(scene, human_position=(-1.0, 0.5))
+    assert moved.human is not None and moved.human.position == (-1.0, 0.5)
+    assert moved.human == f.human.at((-1.0, 0.5))
+    np.testing.assert_allclose(velocity(moved, HUMAN_PTS + np.array([-1.3, 0.7])),
+                               velocity(f, HUMAN_PTS), rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="human_position"):
+        compile_field(parse_scene({"name": "x", "bounds": BOUNDS}), human_position=(0, 0))
+    assert singular_points(f).tolist() == [[0.3, -0.2]]
+    assert singular_points(bare).tolist() == []
+
+
+def test_build_world_keeps_its_field() -> None:
+    from qhcore.sim import build_world
+
+    world = build_world(parse_scene({
+        "name": "w", "bounds": BOUNDS, "goal": {"position": [1.5, 1.5]},
+        "obstacles": [{"position": [0.0, 0.5], "q": 0.3}], "robot": {"position": [-1, -1]},
+        "human": HUMAN}))
+    assert world.field.human is None and world.field.goal is None
+    np.testing.assert_allclose(world.field.q, [0.3])
+
+
+@pytest.mark.parametrize("extra", [False, True], ids=["human", "human+obstacles+flow"])
+def test_human_velocity_is_minus_grad_phi(extra: bool) -> None:
+    scene = human_scene(OBSTACLES[:2] if extra else None, u=0.4 if extra else 0.0, angle=25.0)
+    f = compile_field(scene)
+    pts = np.concatenate((HUMAN_PTS, [[-1.5, 1.2], [1.1, -1.8]]))
+    v = velocity(f, pts)
+    grad = fd_gradient(lambda p: potential(f, p), pts)
+    np.testing.assert_allclose(v, -grad, rtol=1e-6, atol=1e-7)
+    if not extra:
+        # Zero in the band, a hill at the human (finite there), continuous on both circles.
+        assert np.all(potential(f, HUMAN_PTS[3:5]) == 0.0)
+        hill = potential(f, np.array([[0.3, -0.2], [0.3 + 1e-12, -0.2]]))
+        assert np.isfinite(hill).all() and np.all(hill > potential(f, HUMAN_PTS[1]))
+        for rad in (0.625, 0.875):
+            edge = np.array([0.3, -0.2]) + np.array([[rad - 1e-9, 0.0], [rad + 1e-9, 0.0]])
+            assert abs(np.diff(potential(f, edge))[0]) < 1e-8
+        ref = 0.5 * 2.0 * ein(3.0 * (1.7 - 0.875) ** 2)  # (k_h / 2) Ein(k_a rho^2)
+        assert potential(f, HUMAN_PTS[-1]) == pytest.approx(ref, rel=1e-12)
+        assert potential(f, HUMAN_PTS[1]) == pytest.approx(
+            -0.4 * (math.log(0.2 / 0.625) - 0.2 / 0.625 + 1), rel=1e-12)
+    np.testing.assert_allclose(potential(f, pts.astype(np.float32)), potential(f, pts),
+                               rtol=1e-5, atol=1e-5)
+
+
+def test_human_jacobian_matches_finite_differences() -> None:
+    f = compile_field(human_scene(OBSTACLES, u=0.3, k_t=0.8, angle=-20.0))
+    pts = HUMAN_PTS[1:]  # (none within 1e-6 of a circle D_r or D_a)
+    h = 1e-7
+    jac = jacobian(f, pts)
+    for j, e in enumerate(np.eye(2) * h):
+        col = (velocity(f, pts + e) - velocity(f, pts - e)) / (2 * h)
+        np.testing.assert_allclose(jac[..., :, j], col, rtol=1e-6, atol=1e-6)
+    # Beside the human: radial eigenvalue -f' = -q / r^2, tangential -f / r.
+    r = 0.2
+    lam = np.sort(np.linalg.eigvalsh(jacobian(compile_field(human_scene()), HUMAN_PTS[1])))
+    np.testing.assert_allclose(lam, np.sort([-0.4 / r**2, 0.4 * (1 / r - 1 / 0.625) / r]),
+                               rtol=1e-12)
+
+
+@pytest.mark.parametrize("position", [[0.3, -0.2], [1.9, 1.95], [2.3, -2.4], [-6.0, 0.0]],
+                         ids=["inside", "corner", "disc off the grid", "far"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_sample_grid_has_the_human_term(position: list[float], dtype: type[np.floating]) -> None:
+    f = compile_field(human_scene(OBSTACLES, u=0.2, k_t=0.5, human={**HUMAN, "position": position}))
+    g = sample_grid(f, ((-2, -2), (2, 2)), 61, 47, dtype)
+    _, _, pts = grid_points(((-2, -2), (2, 2)), 61, 47, np.float64)
+    v, phi = velocity(f, pts), potential(f, pts)
+    far = np.min(np.linalg.norm(pts[..., None, :] - singular_points(f), axis=-1), axis=-1) > 0.05
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    scale = np.abs(v[far]).max()
+    np.testing.assert_allclose(g.velocity[far], v[far], rtol=tol, atol=tol * scale)
+    np.testing.assert_allclose(g.potential[far], phi[far], rtol=tol, atol=tol * np.ptp(phi[far]))
+    # The human really is in the drawn field: moving it changes the grid.
+    g2 = sample_grid(f.with_(human=f.human.at((0.0, 0.0))), ((-2, -2), (2, 2)), 61, 47, dtype)
+    assert np.abs(g2.velocity - g.velocity).max() > 1e-2

@@ -110,3 +110,30 @@ def test_from_scene() -> None:
     p = hm.HumanParams.from_human(scene.human)
     assert p.waypoints.shape == (len(scene.human.waypoints), 2)
     assert p.follow_distance == pytest.approx(10.0) and p.safety_distance == pytest.approx(5.0)
+
+
+def test_the_command_and_the_shown_field_share_one_radial_function() -> None:
+    from qhcore import field as qf
+
+    assert hm.SETTLE_FRACTION is qf.SETTLE_FRACTION
+    p = _params()
+    d_r, d_a = qf.human_band(p.follow_distance, p.safety_distance)
+    assert (d_r, d_a) == (6.25, 8.75)
+    r = np.array([0.3, 3.0, 6.2, 6.25, 7.0, 8.75, 8.8, 12.0, 40.0])
+    pts = np.column_stack((-r, np.zeros_like(r)))  # robots on -x: towards the human is +x
+    u = hm.human_command(p, pts, np.zeros(2), np.zeros(2))
+    np.testing.assert_array_equal(u[:, 0], qf.human_speed(r, d_r, d_a, 60.0, 0.02, 10.0))
+    term = qf.HumanTerm(position=(0.0, 0.0), inner=d_r, outer=d_a, gain=60.0, k=0.02, q=10.0)
+    f, df = qf.human_speed_and_slope(term, r)
+    np.testing.assert_array_equal(f, term.speed(r))
+    # f' against central differences away from the kinks at D_r and D_a.
+    h = 1e-6
+    ok = (np.abs(r - d_r) > 1e-3) & (np.abs(r - d_a) > 1e-3)
+    np.testing.assert_allclose(df[ok], (term.speed(r + h) - term.speed(r - h))[ok] / (2 * h),
+                               rtol=1e-6, atol=1e-8)
+    # f' jumps on the circles (the band's 0 exactly on them): q_h / D_r^2 inside, k_h k_a
+    # just beyond D_a, where the pull starts as k_h k_a rho.
+    assert df[3] == df[5] == 0.0
+    assert qf.human_speed_and_slope(term, np.array([d_r - 1e-12]))[1][0] == pytest.approx(
+        10.0 / d_r**2)
+    assert qf.human_speed_and_slope(term, np.array([d_a + 1e-9]))[1][0] == pytest.approx(1.2)
