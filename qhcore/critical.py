@@ -1,18 +1,28 @@
 """Critical (stagnation) points of the field: find, refine and classify them.
 
 A critical point is a point p* with v(p*) = 0 that is not a singular point (an obstacle
-centre or a harmonic goal). :func:`find_critical_points` seeds Newton's method
+centre, a harmonic goal or the human). :func:`find_critical_points` reports every zero in
+the bounds at least :data:`EXCLUSION` (1e-6) x extent from a singular point, in free space
+and inside bodies, and none nearer. It seeds Newton's method
 
 * on a grid over the bounds: every cell whose corner velocities change sign in both
   components, and every grid node where |v| is a local minimum;
-* near every singular point (a small ring) and around the midpoint of every close pair of
-  singular points: the paper's k_t = 1 saddle sits 0.0025 from the axis between two
-  obstacles 0.2 apart, far below any display grid's spacing;
+* near every singular point (a small ring; a cell-sized one too round a cluster of
+  centres) and around the midpoint of every close pair of singular points: the paper's
+  k_t = 1 saddle sits 0.0025 from the axis between two obstacles 0.2 apart, far below
+  any display grid's spacing;
+* in closed form beside every singular point: near a pole a_n / (z - z_n) the balance
+  with the rest of the field, a_n + W d + B d^2 = 0 (W, B the rest's w and w' there, d =
+  z - z_n), puts a weak element's stagnation point at d = -a_n / W to second order (a
+  source q = 3e-4 in unit flow stagnates 3e-4 from its centre, far inside any grid cell);
+  beside the human, and where its band's edges meet a ray along which the rest of the
+  field is radial, its source or attraction balances the rest (:func:`_human_seeds`);
 
 then refines all seeds at once with damped Newton on the analytic Jacobian, keeps the
 ones whose |v| falls below ``tol`` times the local field scale, drops points at a singular
 point or outside the bounds, merges duplicates and classifies each point from the
-eigenvalues of the Jacobian J = dv/dp.
+eigenvalues of the Jacobian J = dv/dp. A double zero (a saddle and a node merging, or two
+saddles) is reported once, as "degenerate" (see :func:`find_critical_points`).
 
 Points inside an obstacle *body* are real stagnation points of the field (the field does
 not know the bodies) and are reported, with ``inside_obstacle=True``; the sandbox greys
@@ -23,7 +33,13 @@ The harmonic part (sources, vortices, uniform flow, harmonic goal) is holomorphi
 z = x + i y: with w(z) = v_x - i v_y = conj(U) + sum_i (q_i - i k_t c_i) / (z - o_i),
 J = [[Re w', -Im w'], [-Im w', -Re w']] is symmetric and traceless, so every critical point
 of a purely harmonic field is a saddle (the paper's point). The quasi-harmonic goal adds
--k_g k I at the goal: a stable node.
+-k_g k I at the goal: a stable node. The goal and the human terms are radial,
+v = -H(r) (p - c): J dz = alpha dz + beta conj(dz) with alpha real, which the complex
+Newton step takes as it is (the human's J jumps on its circles D_r and D_a).
+
+The human's term alone is zero on its whole band D_r <= r <= D_a: no isolated critical
+points but a continuum, reported in the result's ``rest_annuli`` (and as the extra key
+``"rest_annuli"`` of :func:`critical_points_to_json`).
 
 >>> from qhcore.scene import parse_scene
 >>> from qhcore.field import compile_field
@@ -40,6 +56,7 @@ of a purely harmonic field is a saddle (the paper's point). The quasi-harmonic g
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,13 +76,18 @@ from qhcore.field import (
 )
 
 __all__ = [
+    "EXCLUSION",
     "KINDS",
+    "RTOL_DEGENERATE",
     "CriticalPoint",
+    "CriticalPoints",
+    "RestAnnulus",
     "classify",
     "classify_many",
     "critical_points_to_json",
     "find_critical_points",
     "inspect_grid",
+    "rest_annuli",
 ]
 
 KINDS = (
@@ -116,9 +138,45 @@ class CriticalPoint:
         }
 
 
-def critical_points_to_json(points: list[CriticalPoint]) -> dict[str, Any]:
-    """``{"critical_points": [...]}`` as printed by ``qh-sandbox analyze --json``."""
-    return {"critical_points": [cp.to_dict() for cp in points]}
+@dataclass(frozen=True, eq=False)
+class RestAnnulus:
+    """A closed annulus of rest points (v = 0 on all of it): the human's band
+    D_r <= r <= D_a when nothing but the human acts."""
+
+    center: NDArray[np.float64]
+    """(2,) the human, units."""
+    inner_radius: float
+    """D_r, units."""
+    outer_radius: float
+    """D_a, units."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"center": [float(self.center[0]), float(self.center[1])],
+                "inner_radius": float(self.inner_radius),
+                "outer_radius": float(self.outer_radius)}
+
+
+class CriticalPoints(list[CriticalPoint]):
+    """What :func:`find_critical_points` returns: a list of :class:`CriticalPoint` with
+    ``rest_annuli``, the continua of rest points (not isolated, so not in the list)."""
+
+    def __init__(self, points: Iterable[CriticalPoint] = (),
+                 rest_annuli: Iterable[RestAnnulus] = ()) -> None:
+        super().__init__(points)
+        self.rest_annuli: list[RestAnnulus] = list(rest_annuli)
+
+
+def critical_points_to_json(
+    points: list[CriticalPoint], rest_annuli: Iterable[RestAnnulus] | None = None
+) -> dict[str, Any]:
+    """``{"critical_points": [...]}`` as printed by ``qh-sandbox analyze --json``, plus
+    ``"rest_annuli": [{"center": [x, y], "inner_radius": r0, "outer_radius": r1}, ...]``
+    when there are any (``rest_annuli``, default the ``points``' own)."""
+    annuli = list(getattr(points, "rest_annuli", []) if rest_annuli is None else rest_annuli)
+    doc: dict[str, Any] = {"critical_points": [cp.to_dict() for cp in points]}
+    if annuli:
+        doc["rest_annuli"] = [a.to_dict() for a in annuli]
+    return doc
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -128,95 +186,232 @@ def critical_points_to_json(points: list[CriticalPoint]) -> dict[str, Any]:
 class _Holo:
     """The holomorphic terms as complex arrays: w(z) = w0 + sum_m a_m / (z - z_m)."""
 
-    z: NDArray[np.complex128]  # (M,) centres (obstacles, then a harmonic goal)
+    z: NDArray[np.complex128]  # (M,) poles (obstacles, then a harmonic goal)
     a: NDArray[np.complex128]  # (M,) q_i - i k_t c_i, or -k_g for a harmonic goal
     w0: complex  # conj(U)
     abs_a: NDArray[np.float64]  # (M,) |a_m|
+    sing: NDArray[np.complex128]  # (M + 1 with a human,) every singular centre: z, the human
+    rounding: NDArray[np.float64]  # (M [+ 1],) _ROUNDING |residue| |p|max: |a_m|, then q_h
 
 
-def _holo(field: CompiledField) -> _Holo:
+def _holo(field: CompiledField, coord: float = 1.0) -> _Holo:
+    """``coord``: the largest |p| Newton visits (the padded bounds' corner), units."""
     z = field.centres[:, 0] + 1j * field.centres[:, 1]
     a = field.q - 1j * field.k_t * field.circulation
     if field.goal is not None and field.goal_model == "harmonic":
         z = np.append(z, field.goal[0] + 1j * field.goal[1])
         a = np.append(a, -field.k_g + 0j)
     a = a.astype(np.complex128)
-    return _Holo(z=z.astype(np.complex128), a=a, w0=complex(field.uniform[0], -field.uniform[1]),
-                 abs_a=np.abs(a))
+    z = z.astype(np.complex128)
+    if z.size > 1:
+        # Coincident centres are one pole with the summed residue (a/0 would poison the
+        # closed-form seeds); a pole whose residues cancel is no pole.
+        uniq, which = np.unique(z, return_inverse=True)
+        if uniq.size < z.size:
+            which = which.reshape(-1)
+            a = (np.bincount(which, a.real, uniq.size)
+                 + 1j * np.bincount(which, a.imag, uniq.size)).astype(np.complex128)
+            keep = a != 0
+            z, a = uniq[keep], a[keep]
+    sing = z if field.human is None else np.append(z, complex(*field.human.position))
+    abs_a = np.abs(a)
+    abs_sing = abs_a if field.human is None else np.append(abs_a, field.human.q)
+    return _Holo(z=z, a=a, w0=complex(field.uniform[0], -field.uniform[1]), abs_a=abs_a,
+                 sing=sing, rounding=_ROUNDING * coord * abs_sing)
+
+
+_ROUNDING = 1e-4
+"""The scale S gets this times |J| |p|max of the nearest singular term (and |J| |p| of the
+human term): v is known only to about |J| eps |p| (the position's rounding), and a zero a
+few 1e-6 x extent from a centre, or just beyond the human's D_a, must still pass
+|v| <= tol S."""
+
+
+_Terms = tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.complex128],
+               NDArray[np.float64], NDArray[np.float64] | None]
+
+
+def _radial(field: CompiledField, z: NDArray[np.complex128], with_k: bool = False
+            ) -> _Terms | None:
+    """The radial terms (quasi-harmonic goal, human) at z (S,): ``(v, alpha, beta, scale,
+    kscale)`` or None without any. Each is v = -H(r) e round its centre c (e = z - c), with
+    J dz = alpha dz + beta conj(dz): alpha = -(H + r^2 H_s), beta = -H_s e^2 (H_s =
+    dH/d(r^2)), so alpha = -(f / r + f') / 2 and beta = (f / r - f') e^2 / (2 r^2) for the
+    human's v = -f(r) e / r. ``scale`` is the size of the term(s) (|v| parts), ``kscale``
+    (with ``with_k``) the size of their Jacobians, |alpha| + |beta|."""
+    goal = _goal_terms(field, z, with_k) if (
+        field.goal is not None and field.goal_model != "harmonic") else None
+    if field.human is None:
+        return goal
+    human = _human_terms(field, z, with_k)
+    if goal is None:
+        return human
+    v, alpha, beta, scale, kscale = goal
+    v += human[0]
+    alpha += human[1]
+    beta += human[2]
+    scale += human[3]
+    if kscale is not None and human[4] is not None:
+        kscale += human[4]
+    return v, alpha, beta, scale, kscale
+
+
+def _goal_terms(field: CompiledField, z: NDArray[np.complex128], with_k: bool) -> _Terms:
+    """The quasi-harmonic goal's -k_g h(r) e, h = (1 - exp(-k r^2)) / r^2 (see _radial)."""
+    assert field.goal is not None
+    e = z - complex(field.goal[0], field.goal[1])
+    r2 = e.real * e.real
+    r2 += e.imag * e.imag
+    k, kg = field.k, field.k_g
+    s = k * r2
+    em1 = np.expm1(-s)
+    small = s < 1e-3
+    if small.any():
+        r2s = np.where(small, 1.0, r2)
+        h = np.where(small, k * (1 - s / 2 + s * s / 6), -em1 / r2s)
+        hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4),
+                      (2 * k * (em1 + 1) + 2 * em1 / r2s) / r2s)
+    else:
+        h = -em1 / r2
+        hr = em1 / r2
+        hr += k * (em1 + 1)
+        hr *= 2.0 / r2
+    h *= kg  # k_g h
+    v = h * e
+    np.negative(v, out=v)
+    scale = h * np.sqrt(r2)
+    scale += kg * math.sqrt(k)
+    hr *= -0.5 * kg  # -k_g h'
+    alpha = hr * r2
+    alpha -= h
+    beta = hr * e
+    beta *= e
+    kscale = None
+    if with_k:
+        kscale = np.abs(alpha)
+        kscale += np.abs(hr) * r2
+    return v, alpha, beta, scale, kscale
+
+
+def _goal_v_beta(field: CompiledField, z: NDArray[np.complex128]
+                 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """The quasi-harmonic goal's v and beta only (:func:`_goal_terms`), for a few points."""
+    assert field.goal is not None
+    e = z - complex(field.goal[0], field.goal[1])
+    r2 = np.maximum(e.real * e.real + e.imag * e.imag, 1e-300)
+    k, kg = field.k, field.k_g
+    s = k * r2
+    em1 = np.expm1(-s)
+    h = -em1 / r2
+    hr = (2 * k * (em1 + 1) + 2 * em1 / r2) / r2
+    small = s < 1e-3
+    if small.any():
+        h = np.where(small, k * (1 - s / 2 + s * s / 6), h)
+        hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4), hr)
+    return (-kg * h) * e, ((-0.5 * kg) * hr) * (e * e)
+
+
+def _human_terms(field: CompiledField, z: NDArray[np.complex128], with_k: bool) -> _Terms:
+    """The human's -(f(r) / r) e (see _radial and :func:`qhcore.field.human_speed`)."""
+    t = field.human
+    assert t is not None
+    e = z - complex(*t.position)
+    r = np.maximum(np.abs(e), field.core_radius)
+    # f and f' (:func:`qhcore.field.human_speed_and_slope`) without masks: with
+    # rho = max(r - D_a, 0), s = k_a rho^2 and g = (1 - e^-s) / s, the attraction is
+    # k_h k_a rho g and its slope k_h k_a (2 e^-s - g) (for rho > 0); the source
+    # -q_h max(D_r - r, 0) / (r D_r) and its slope q_h / r^2 (for r < D_r).
+    rho = np.maximum(r - t.outer, 0.0)
+    s = np.maximum(t.k * rho * rho, 1e-300)
+    em1 = np.expm1(-s)
+    g = -em1 / s
+    f = (t.gain * t.k) * rho * g
+    df = (t.gain * t.k) * (2.0 * (em1 + 1.0) - g) * (rho > 0)
+    f -= (t.q / t.inner) * np.maximum(t.inner - r, 0.0) / r
+    df += (t.q / (r * r)) * (r < t.inner)
+    hh = f / r
+    v = -hh * e
+    alpha = -0.5 * (hh + df)
+    beta = (0.5 * (hh - df) / (r * r)) * e * e
+    scale = np.where(r < t.inner, t.q * (1.0 / r + 1.0 / t.inner), np.abs(f))
+    kscale = np.abs(alpha) + np.abs(beta)
+    # Just beyond D_a the attraction is k_h k_a (r - D_a): r - D_a has cancelled digits.
+    scale += _ROUNDING * kscale * (np.abs(z) + abs(complex(*t.position)))
+    if not with_k:
+        kscale = None
+    return v, alpha, beta, scale, kscale
 
 
 def _newton(
-    field: CompiledField, holo: _Holo, z: NDArray[np.complex128]
+    field: CompiledField, holo: _Holo, z: NDArray[np.complex128], with_k: bool = False
 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128], NDArray[np.float64],
-           NDArray[np.float64]]:
+           NDArray[np.float64], NDArray[np.float64] | None]:
     """Velocity, Newton step, scale and nearest singular distance at z = x + i y (S,).
 
-    Returns ``(v, delta, scale, near)``: v = v_x + i v_y (S,); delta = -J^{-1} v (S,), zero
-    where J is singular; ``scale`` (S,) is |U| + sum_m |a_m| / |p - z_m| + the goal's speed
-    scale (the size of the terms that cancel at a stagnation point: convergence is
-    relative to it); ``near`` (S,) is the distance to the nearest singular point.
+    Returns ``(v, delta, scale, near, kscale)``: v = v_x + i v_y (S,); delta = -J^{-1} v
+    (S,), zero where J is singular; ``scale`` (S,) is |U| + sum_m |a_m| / |p - z_m| + the
+    radial terms' speeds (the size of the terms that cancel at a stagnation point:
+    convergence is relative to it); ``near`` (S,) is the distance to the nearest singular
+    point; ``kscale`` (S,) (None unless ``with_k``) is sum_m |a_m| / |p - z_m|^2 + the
+    radial terms' |alpha| + |beta|: the size of the terms of J (degeneracy is relative to it).
 
     J acts on a displacement as J dz = alpha dz + beta conj(dz) (alpha real): the
-    holomorphic part gives beta = conj(w'), the quasi-harmonic goal's
-    -k_g (h I + 2 h' e e^T) gives alpha = -k_g (h + h' r^2) and adds -k_g h' e^2 to beta
-    (e = p - goal, h' = dh / d(r^2)). Then det J = alpha^2 - |beta|^2 and
+    holomorphic part gives beta = conj(w'), each radial term adds its alpha and beta
+    (:func:`_radial`). Then det J = alpha^2 - |beta|^2 and
     delta = (alpha v - beta conj(v)) / (|beta|^2 - alpha^2).
     """
     n = z.shape[0]
     alpha: NDArray[np.float64] | float = 0.0
-    if holo.z.size:
-        d = z[:, None] - holo.z
-        ad = np.abs(d)
+    kscale: NDArray[np.float64] | None = None
+    nearest: NDArray[np.complex128] | None = None
+    m = holo.z.size
+    if holo.sing.size:
+        ds = z[:, None] - holo.sing
+        ad = np.abs(ds)
         if ad.min() < field.core_radius:
             tiny = ad < field.core_radius
-            d[tiny] = field.core_radius
+            ds[tiny] = field.core_radius
             ad[tiny] = field.core_radius
         idx = ad.argmin(axis=1)
         rows = np.arange(n)
         near = ad[rows, idx]
-        nearest: NDArray[np.complex128] | None = d[rows, idx]
+        nearest = ds[rows, idx]
+        rounding = near * near
+        np.divide(holo.rounding[idx], rounding, out=rounding)
+    else:
+        near = np.full(n, np.inf)
+        rounding = None
+    if m:
+        d = ds if m == holo.sing.size else ds[:, :m]
+        adp = ad if m == holo.sing.size else ad[:, :m]
         inv = 1.0 / d
         t = holo.a * inv
         w = t.sum(axis=1)
         w += holo.w0
         t *= inv
         beta = -np.conj(t.sum(axis=1))  # conj(w'), w' = -sum a / (z - z_m)^2
-        np.divide(holo.abs_a, ad, out=ad)
-        scale = ad.sum(axis=1)
+        if with_k:
+            kscale = (holo.abs_a / (adp * adp)).sum(axis=1)
+        np.divide(holo.abs_a, adp, out=adp)
+        scale = adp.sum(axis=1)
         scale += abs(holo.w0)
     else:
-        nearest = None
         w = np.full(n, holo.w0, dtype=np.complex128)
         beta = np.zeros(n, dtype=np.complex128)
-        near = np.full(n, np.inf)
         scale = np.full(n, abs(holo.w0))
+        if with_k:
+            kscale = np.zeros(n)
+    if rounding is not None:
+        scale += rounding
     v = np.conj(w)
-    if field.goal is not None and field.goal_model != "harmonic":
-        e = z - complex(field.goal[0], field.goal[1])
-        r2 = e.real * e.real
-        r2 += e.imag * e.imag
-        k, kg = field.k, field.k_g
-        s = k * r2
-        em1 = np.expm1(-s)
-        small = s < 1e-3
-        if small.any():
-            r2s = np.where(small, 1.0, r2)
-            h = np.where(small, k * (1 - s / 2 + s * s / 6), -em1 / r2s)
-            hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4),
-                          (2 * k * (em1 + 1) + 2 * em1 / r2s) / r2s)
-        else:
-            h = -em1 / r2
-            hr = em1 / r2
-            hr += k * (em1 + 1)
-            hr *= 2.0 / r2
-        h *= kg  # k_g h
-        v -= h * e
-        scale += h * np.sqrt(r2)
-        scale += kg * math.sqrt(k)
-        hr *= -0.5 * kg  # -k_g h'
-        alpha = hr * r2
-        alpha -= h
-        beta += hr * e * e
+    rad = _radial(field, z, with_k)
+    if rad is not None:
+        v += rad[0]
+        alpha = rad[1]
+        beta += rad[2]
+        scale += rad[3]
+        if kscale is not None and rad[4] is not None:
+            kscale += rad[4]
     if nearest is None:
         det = np.abs(beta)
         det *= det
@@ -242,7 +437,7 @@ def _newton(
     if not ok.all():
         det = np.where(ok, det, np.inf)
     delta /= det
-    return v, delta, scale, near
+    return v, delta, scale, near, kscale
 
 
 # --------------------------------------------------------------------------- seeding
@@ -307,6 +502,12 @@ def _singular_seeds(field: CompiledField, cell: float) -> NDArray[np.float64]:
     rad = 0.35 * np.minimum(cell, np.where(np.isfinite(nn), nn, cell))
     ring = (zs[:, None] + rad[:, None] * _RING3[None, :]).reshape(-1)
     out.append(np.stack((ring.real, ring.imag), axis=-1))
+    crowded = nn < 0.1 * cell
+    if crowded.any():
+        # A cluster of centres inside one cell looks like one pole from a cell away: a
+        # ring at the cell's scale too (its near zeros are the closed-form seeds').
+        wide = (zs[crowded, None] + 0.35 * cell * _RING3[None, :] * 1j).reshape(-1)
+        out.append(np.stack((wide.real, wide.imag), axis=-1))
     if m > 1:
         # Each point's 3 nearest neighbours give a pair; close pairs get a finer pattern.
         k = min(3, m - 1)
@@ -327,24 +528,134 @@ def _singular_seeds(field: CompiledField, cell: float) -> NDArray[np.float64]:
     return np.concatenate(out, axis=0)
 
 
+def _centre_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
+                  ) -> NDArray[np.complex128]:
+    """Closed-form seeds beside every singular centre, however weak its element.
+
+    Near a pole z_n (residue a_n) w = a_n / d + W + B d + ... with d = z - z_n, W and B
+    the rest of the field's w = conj(v) and w' = conj(beta) at z_n (the radial terms'
+    non-holomorphic alpha |d|^2 is left to Newton). d w = 0 is the quadratic
+    a_n + W d + B d^2 = 0: its small root -2 a_n / (W + sqrt(W^2 - 4 a_n B)) is the
+    Rankine-like stagnation point -a_n / W of a weak element (to second order), the other
+    root a zero of the rest of the field that the element moves. Beside the human the
+    exact balance of its source with the rest's velocity V at the human is
+    q_h (1 / r - 1 / D_r) = |V| at the point -V / |V| r. Seeds far below any grid's
+    spacing: the grid and the rings cannot see these points; those a ``cell`` or more
+    from their centre are left to the grid."""
+    out: list[NDArray[np.complex128]] = []
+    m = holo.z.size
+    if m:
+        zp = holo.z
+        d = zp[:, None] - zp[None, :]
+        np.fill_diagonal(d, 1.0)
+        with np.errstate(all="ignore"):  # coincident centres, a lone pole: inf, dropped
+            inv = 1.0 / d
+            t = holo.a[None, :] * inv
+            np.fill_diagonal(t, 0.0)
+            big_w = t.sum(axis=1)
+            big_w += holo.w0
+            t *= inv
+            big_b = -t.sum(axis=1)
+            if field.goal is not None and field.goal_model != "harmonic":
+                gv, gb = _goal_v_beta(field, zp)
+                big_w += np.conj(gv)
+                big_b += np.conj(gb)
+            if field.human is not None:
+                hv, _, hb, _, _ = _human_terms(field, zp, False)
+                big_w += np.conj(hv)
+                big_b += np.conj(hb)
+            a = holo.a
+            disc = np.sqrt(big_w * big_w - 4.0 * a * big_b)
+            plus = big_w + disc
+            minus = big_w - disc
+            den = np.where(np.abs(plus) >= np.abs(minus), plus, minus)
+            d = np.stack((-2.0 * a / den, -den / (2.0 * big_b)))
+            ad = np.abs(d)  # (NaN for coincident centres: dropped)
+            keep = (ad < cell) & (ad > 0.5 * EXCLUSION * extent)
+            out.append((zp + d)[keep])
+    if field.human is not None:
+        out.append(_human_seeds(field))
+    return np.concatenate(out) if out else np.zeros(0, dtype=np.complex128)
+
+
+_HUMAN_ANGLES = 64
+_HUMAN_TURNS = np.exp(2j * np.pi * np.arange(_HUMAN_ANGLES) / _HUMAN_ANGLES)
+
+
+def _human_seeds(field: CompiledField) -> NDArray[np.complex128]:
+    """Seeds where the human's radial term balances the rest of the field V: on a ray where
+    V is radial (V_t = 0), q_h (1 / r - 1 / D_r) = -V_r inside D_r (V inwards; beside the
+    centre V is V(h) and the point is -V / |V| r) and k_h k_a (r - D_a) = V_r just beyond
+    D_a (V outwards: the attraction starts linearly there). A weak V puts these points
+    next to the band's edges, where the human term is nearly zero and the band's flat
+    J = J_rest sends Newton astray; the rays are where V_t changes sign on the circles
+    D_r and D_a (64 angles)."""
+    term = field.human
+    assert term is not None
+    hz = complex(*term.position)
+    rest_field = field.with_(human=None)
+    out = []
+    at = velocity(rest_field, np.asarray(term.position, dtype=np.float64))
+    big_v = complex(at[0], at[1])
+    if abs(big_v) > 0:
+        r = term.q / (term.q / term.inner + abs(big_v))
+        out.append(np.array([hz - big_v / abs(big_v) * r]))
+    radii = np.array([term.inner, term.outer])
+    ring = hz + radii[:, None] * _HUMAN_TURNS[None, :]  # (2, A)
+    rv = velocity(rest_field, np.stack((ring.real, ring.imag), axis=-1))
+    vr = rv[..., 0] * _HUMAN_TURNS.real + rv[..., 1] * _HUMAN_TURNS.imag
+    vt = rv[..., 1] * _HUMAN_TURNS.real - rv[..., 0] * _HUMAN_TURNS.imag
+    nxt = np.roll(vt, -1, axis=1)
+    row, col = np.nonzero((vt == 0) | (np.sign(vt) != np.sign(nxt)))
+    if row.size:
+        den = vt[row, col] - nxt[row, col]
+        frac = np.where(den != 0, vt[row, col] / np.where(den != 0, den, 1.0), 0.0)
+        turn = np.exp(2j * np.pi * (col + frac) / _HUMAN_ANGLES)
+        v_r = vr[row, col] + frac * (np.roll(vr, -1, axis=1)[row, col] - vr[row, col])
+        inner = (row == 0) & (v_r < 0)
+        outer = (row == 1) & (v_r > 0)
+        r_in = 1.0 / (1.0 / term.inner - v_r[inner] / term.q)
+        r_out = term.outer + v_r[outer] / (term.gain * term.k)
+        out.append(hz + r_in * turn[inner])
+        out.append(hz + r_out * turn[outer])
+    return np.concatenate(out) if out else np.zeros(0, dtype=np.complex128)
+
+
 # --------------------------------------------------------------------------- public
 
+EXCLUSION = 1e-6
+"""Points closer than this times the bounds' extent to a singular point are not reported."""
+RTOL_DEGENERATE = 1e-5
+"""A critical point is "degenerate" when its partner zero (estimated from J and the second
+derivative, see :func:`find_critical_points`) is within this times the local length S / K."""
+_DEGENERATE_MERGE = 1e-3
+"""Converged points within this times the local length S / K of a degenerate one are it."""
+_SOFT = 0.1
+"""Points whose smaller singular value of J is below this times K get the second
+derivative along the soft direction: a partner zero may be close."""
+_POLISH = 1e-3
+"""Points whose partner is estimated within this times S / K are polished further (Newton
+converges only linearly to a double root)."""
+_POLISH_STEPS = 12
+_PARTNER_RING = np.exp(1j * (0.3 + np.pi / 3 * np.arange(6)))
 _STALL_START = 4
 """From this iteration on, a seed whose residual has not fallen by ..."""
 _STALL_RATIO = 0.5
 """... this factor over two iterations is dropped (it is not near a root)."""
 
 
-
 def classify_many(
-    jac: ArrayLike, rtol: float = 1e-6
+    jac: ArrayLike, rtol: float = 1e-6, *, degenerate: ArrayLike | None = None,
 ) -> tuple[list[str], NDArray[np.complex128]]:
     """Kinds and eigenvalues (K, 2) of Jacobians (K, 2, 2), from trace and determinant.
 
     With n = |J| (Frobenius): |det| <= rtol n^2 is "degenerate"; det < 0 a "saddle";
     |tr| <= rtol n a "center"; otherwise a node when tr^2 - 4 det >= -rtol n^2 (real or
     repeated eigenvalues, returned real and ascending) and a focus when not (a conjugate
-    pair, positive imaginary part first); stable when tr < 0.
+    pair, positive imaginary part first); stable when tr < 0. ``degenerate`` (K,) marks
+    more points "degenerate": J alone cannot tell a double zero (|det| / n^2 is 1/2 at
+    every simple zero of a harmonic field, whose J is symmetric and traceless, and stays
+    1/2 as two saddles merge); :func:`find_critical_points` knows it from the field.
     """
     j = np.asarray(jac, dtype=np.float64).reshape(-1, 2, 2)
     tr = j[:, 0, 0] + j[:, 1, 1]
@@ -360,7 +671,10 @@ def classify_many(
     code = np.where(real, np.where(tr < 0, 1, 2), np.where(tr < 0, 3, 4))
     code = np.where(np.abs(tr) <= rtol * np.sqrt(n2), 5, code)
     code = np.where(det < 0, 0, code)
-    code = np.where((n2 == 0) | (np.abs(det) <= rtol * n2), 6, code)
+    deg = (n2 == 0) | (np.abs(det) <= rtol * n2)
+    if degenerate is not None:
+        deg |= np.asarray(degenerate, dtype=bool).reshape(-1)
+    code = np.where(deg, 6, code)
     return [KINDS[c] for c in code.tolist()], eig
 
 
@@ -378,75 +692,78 @@ def classify(jac: ArrayLike, rtol: float = 1e-6) -> tuple[str, NDArray[np.comple
     return kinds[0], eig[0]
 
 
-def find_critical_points(
-    field: CompiledField,
-    bounds: Bounds,
-    *,
-    grid: int = 48,
-    tol: float = 1e-10,
-    max_iter: int = 40,
-    sample: GridSample | None = None,
-    include_inside: bool = True,
-    rtol_kind: float = 1e-6,
-) -> list[CriticalPoint]:
-    """Every stagnation point inside ``bounds`` ``((xmin, ymin), (xmax, ymax))``, sorted by (y, x).
+def _no_obstacle_terms(field: CompiledField) -> bool:
+    """True when the obstacles add nothing: every strength zero, or cancelled by an
+    obstacle at the same centre (q and k_t c summed per centre)."""
+    a = field.q - 1j * field.k_t * field.circulation
+    if not np.any(a):
+        return True
+    _, which = np.unique(field.centres, axis=0, return_inverse=True)
+    net = np.zeros(int(which.max()) + 1, dtype=np.complex128)
+    np.add.at(net, which.reshape(-1), a)
+    return not np.any(np.abs(net) > 1e-12 * np.abs(a).max())
 
-    ``grid`` is the seeding grid per side (ignored when ``sample``, a :class:`GridSample`
-    already computed over the same bounds, is given: its velocities seed instead). A point
-    counts when |v| <= ``tol`` * (local field scale); points within 1e-7 * extent of a
-    singular point are never reported. ``rtol_kind`` is the relative tolerance of
-    :func:`classify_many`. A field that is zero everywhere has no isolated critical points
-    and gives ``[]``.
-    """
-    if (field.goal is None and field.uniform == (0.0, 0.0)
-            and not np.any(np.abs(field.q) + np.abs(field.k_t * field.circulation))):
-        return []  # v = 0 everywhere: no isolated critical points
-    (x0, y0), (x1, y1) = ((float(bounds[0][0]), float(bounds[0][1])),
-                          (float(bounds[1][0]), float(bounds[1][1])))
-    extent = max(x1 - x0, y1 - y0)
-    if sample is None:
-        xs, ys, pts = grid_points(((x0, y0), (x1, y1)), grid, grid, np.float64)
-        vgrid = velocity(field, pts)
-    else:
-        # Seed from the display grid, thinned to about ``grid`` nodes per side (seeding
-        # from every display cell saves a Newton pass but costs more than one).
-        st = max(1, min(len(sample.xs), len(sample.ys)) // grid)
-        ix, iy = _thin(len(sample.xs), st), _thin(len(sample.ys), st)
-        xs, ys, vgrid = sample.xs[ix], sample.ys[iy], sample.velocity[np.ix_(iy, ix)]
-    changes = _sign_change_seeds(xs, ys, vgrid)
-    cell = max((x1 - x0) / max(len(xs) - 1, 1), (y1 - y0) / max(len(ys) - 1, 1))
-    seeds = np.concatenate((changes, _local_min_seeds(xs, ys, vgrid),
-                            _singular_seeds(field, cell)), axis=0)
-    pad = 0.05 * extent
-    lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
-    seeds = seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]
-    holo = _holo(field)
+
+def _only_human(field: CompiledField) -> bool:
+    """True when the human's term is all there is (no flow, goal or obstacle strength)."""
+    return (field.human is not None and field.goal is None and field.uniform == (0.0, 0.0)
+            and _no_obstacle_terms(field))
+
+
+def rest_annuli(field: CompiledField, bounds: Bounds) -> list[RestAnnulus]:
+    """The continua of rest points: when nothing but the human acts, v = 0 on the whole
+    closed band D_r <= r <= D_a round it (reported when it meets the bounds); else []."""
+    if not _only_human(field):
+        return []
+    assert field.human is not None
+    t = field.human
+    (x0, y0), (x1, y1) = bounds
+    cx, cy = t.position
+    nearest = math.hypot(min(max(cx, x0), x1) - cx, min(max(cy, y0), y1) - cy)
+    farthest = math.hypot(max(abs(cx - x0), abs(cx - x1)), max(abs(cy - y0), abs(cy - y1)))
+    if nearest > t.outer or farthest < t.inner:
+        return []
+    return [RestAnnulus(center=np.array([cx, cy]), inner_radius=t.inner,
+                        outer_radius=t.outer)]
+
+
+def _refine(
+    field: CompiledField, holo: _Holo, base: NDArray[np.complex128], lo: NDArray[np.float64],
+    hi: NDArray[np.float64], extent: float, tol: float, max_iter: int,
+    known: NDArray[np.complex128], known_radius: NDArray[np.float64],
+) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
+    """Damped Newton from seeds ``base`` (S,); returns the converged points and, for each,
+    its capture radius: later seeds landing that close to it are dropped (they converge
+    to it). ``known`` (K,) points with ``known_radius`` (K,) are found already.
+
+    One evaluation per iteration, in complex numbers z = x + i y: each seed keeps its best
+    point ``base`` and a step; a trial base + step that lowers |v| / scale becomes the new
+    base (and gives the next Newton step, never more than half-way to the nearest
+    singular point), one that does not halves the step. The cost is in the number of
+    array operations, not their length: seeds are dropped as soon as they converge,
+    stall, wander off or follow another seed."""
     max_step = 0.1 * extent
-
-    # Damped Newton, one evaluation per iteration, in complex numbers z = x + i y: each
-    # seed keeps its best point ``base`` and a step; a trial base + step that lowers
-    # |v| / scale becomes the new base (and gives the next Newton step, never more than
-    # half-way to the nearest singular point), one that does not halves the step. The
-    # cost is in the number of array operations, not their length: seeds are dropped as
-    # soon as they converge, stall, wander off or follow another seed.
-    base = seeds[:, 0] + 1j * seeds[:, 1]
     step = np.zeros_like(base)
     best = np.full(base.shape[0], np.inf)
     best_prev = best
     found: list[NDArray[np.complex128]] = []
-    known = np.zeros(0, dtype=np.complex128)
+    radii: list[NDArray[np.float64]] = []
     for it in range(max_iter):
         if base.shape[0] == 0:
             break
         trial = base + step
-        v, newton, scale, near = _newton(field, holo, trial)
+        v, newton, scale, near, _ = _newton(field, holo, trial)
         rel = np.abs(v)
         rel /= scale
         conv = rel <= tol
         if conv.any():
             # One more Newton step polishes a converged point to machine precision.
             found.append(trial[conv] + newton[conv])
-            known = np.concatenate(found)
+            # A weak element's stagnation point may have a neighbour as close to the same
+            # centre: capture only a tenth of the way to the centre.
+            radii.append(np.minimum(1e-4 * extent, 0.1 * near[conv]))
+            known = np.concatenate((known, found[-1]))
+            known_radius = np.concatenate((known_radius, radii[-1]))
         better = rel < best  # False for NaN
         limit = np.minimum(0.5 * near, max_step)
         limit /= np.maximum(np.abs(newton), 1e-300)
@@ -471,7 +788,7 @@ def find_critical_points(
         if known.size:
             # Seeds that reached an already found point converge to it: drop them.
             landing = base + step  # where the next pass goes
-            keep &= np.abs(landing[:, None] - known[None, :]).min(axis=1) > 1e-4 * extent
+            keep &= (np.abs(landing[:, None] - known[None, :]) > known_radius).all(axis=1)
         if it % 4 == 3:
             # Seeds that have met another seed follow the same path: keep one of each.
             q = np.round(base / (1e-6 * extent))
@@ -481,36 +798,249 @@ def find_critical_points(
             keep &= uniq
         if not keep.all():
             base, step, best, best_prev = base[keep], step[keep], best[keep], best_prev[keep]
-
     if not found:
-        return []
-    zc = np.concatenate(found)
-    v, _, scale, near = _newton(field, holo, zc)
+        return np.zeros(0, dtype=np.complex128), np.zeros(0)
+    return np.concatenate(found), np.concatenate(radii)
+
+
+def _accept(
+    field: CompiledField, holo: _Holo, zc: NDArray[np.complex128], bounds: Bounds,
+    extent: float, tol: float,
+) -> tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.float64],
+           NDArray[np.float64]]:
+    """The converged points that are zeros inside the bounds, away from every singular
+    point: ``(z, |v|, scale S, kscale K)``."""
+    (x0, y0), (x1, y1) = bounds
+    v, _, scale, near, kscale = _newton(field, holo, zc, with_k=True)
+    assert kscale is not None
     res = np.abs(v)
     ok = np.isfinite(res) & (res <= 10 * tol * scale)
     ok &= (zc.real >= x0) & (zc.real <= x1) & (zc.imag >= y0) & (zc.imag <= y1)
-    ok &= near > max(1e-7 * extent, 1e3 * field.core_radius)
-    zc, res = zc[ok], res[ok]
+    ok &= near >= max(EXCLUSION * extent, 10 * field.core_radius)
+    return zc[ok], res[ok], scale[ok], kscale[ok]
+
+
+def _small_singular_value(det: NDArray[np.float64], n2: NDArray[np.float64]
+                          ) -> NDArray[np.float64]:
+    """The smaller singular value of (2, 2) matrices from det and |J|_F^2 (s1 s2 = |det|,
+    s1^2 + s2^2 = n2)."""
+    big = np.sqrt(0.5 * (n2 + np.sqrt(np.maximum(n2 * n2 - 4 * det * det, 0.0))))
+    return np.abs(det) / np.maximum(big, 1e-300)
+
+
+def _small_sv(jacs: NDArray[np.float64]) -> NDArray[np.float64]:
+    det = jacs[:, 0, 0] * jacs[:, 1, 1] - jacs[:, 0, 1] * jacs[:, 1, 0]
+    return _small_singular_value(det, (jacs * jacs).sum(axis=(1, 2)))
+
+
+def _polish(field: CompiledField, holo: _Holo, z: NDArray[np.complex128]
+            ) -> NDArray[np.complex128]:
+    """More damped Newton steps for points next to a double root, where Newton converges
+    only linearly (the distance halves per step) and stops at ``tol`` about sqrt(tol) S / K
+    away; each step kept only if it lowers |v| / scale."""
+    v, delta, scale, _, _ = _newton(field, holo, z)
+    rel = np.abs(v) / scale
+    for _ in range(_POLISH_STEPS):
+        trial = z + delta
+        vt, dt, st, _, _ = _newton(field, holo, trial)
+        rt = np.abs(vt) / st
+        better = rt < rel
+        z = np.where(better, trial, z)
+        rel = np.where(better, rt, rel)
+        delta = np.where(better, dt, 0.5 * delta)
+    return z
+
+
+def _partner_distance(
+    field: CompiledField, z: NDArray[np.complex128], jacs: NDArray[np.float64],
+    kscale: NDArray[np.float64], length: NDArray[np.float64], near: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """How far away the quadratic model v(p + d) = J d + v''(d, d) / 2 puts a second zero,
+    units: 2 s_min / |m . v''(n, n)| along the soft direction n (s_min, n, m the smaller
+    singular value of J and its right and left singular vectors: the reduced 1-d model
+    s_min t + (m . v''(n, n)) t^2 / 2 of a fold), or 2 s_max / |v''(n, n)| when both
+    singular values are small (two saddles merging: J -> 0, the partner in any
+    direction). The second derivative is a central difference of the analytic Jacobian
+    over 1e-4 of the local length (at most a tenth of the way to a singular point)."""
+    u, sv, vt = np.linalg.svd(jacs)
+    n = vt[:, 1, :]  # (P, 2) right singular vectors of the smaller singular values
+    m = u[:, :, 1]  # (P, 2) left ones
+    eps = np.minimum(1e-4 * length, 0.1 * near)
+    p = np.stack((z.real, z.imag), axis=-1)
+    step = n * eps[:, None]
+    jp = jacobian(field, np.concatenate((p + step, p - step)))
+    k = p.shape[0]
+    hnn = np.einsum("pij,pj->pi", jp[:k] - jp[k:], n) / (2 * eps[:, None])
+    fold = 2 * sv[:, 1] / np.maximum(np.abs((m * hnn).sum(axis=1)), 1e-300)
+    flat = 2 * sv[:, 0] / np.maximum(np.hypot(hnn[:, 0], hnn[:, 1]), 1e-300)
+    return np.where(sv[:, 0] < _SOFT * kscale, flat, fold)
+
+
+def _evaluate(
+    field: CompiledField, holo: _Holo, found: NDArray[np.complex128], bounds: Bounds,
+    extent: float, tol: float,
+) -> tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.float64],
+           NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Accepted points (see :func:`_accept`): ``(z, |v|, S, K, J (P, 2, 2), partner)``,
+    ``partner`` the distance to a second zero close by (:func:`_partner_distance`) where
+    J is nearly singular (s_min < 0.1 K), else inf. Points whose partner is within
+    1e-3 S / K (next to a double root) are polished first."""
+    zc, res, scale, kscale = _accept(field, holo, found, bounds, extent, tol)
+    cand = np.stack((zc.real, zc.imag), axis=-1)
+    jacs = jacobian(field, cand)
+    partner = np.full(zc.shape[0], np.inf)
+    soft = _small_sv(jacs) < _SOFT * kscale
+    if soft.any():
+        length = scale / kscale
+        near = _nearest_singular(holo, zc)
+        partner[soft] = _partner_distance(field, zc[soft], jacs[soft], kscale[soft],
+                                          length[soft], near[soft])
+        close = partner < _POLISH * length
+        if close.any():
+            zp = _polish(field, holo, zc[close])
+            z2, r2, s2, k2 = _accept(field, holo, zp, bounds, extent, tol)
+            if z2.size == zp.size:  # (a polished point stays accepted; else keep them all)
+                j2 = jacobian(field, np.stack((z2.real, z2.imag), axis=-1))
+                zc[close], res[close], scale[close], kscale[close] = z2, r2, s2, k2
+                jacs[close] = j2
+                partner[close] = _partner_distance(field, z2, j2, k2, s2 / k2,
+                                                   _nearest_singular(holo, z2))
+    return zc, res, scale, kscale, jacs, partner
+
+
+def _nearest_singular(holo: _Holo, z: NDArray[np.complex128]) -> NDArray[np.float64]:
+    if not holo.sing.size:
+        return np.full(z.shape[0], np.inf)
+    return np.abs(z[:, None] - holo.sing[None, :]).min(axis=1)
+
+
+def find_critical_points(
+    field: CompiledField,
+    bounds: Bounds,
+    *,
+    grid: int = 48,
+    tol: float = 1e-10,
+    max_iter: int = 40,
+    sample: GridSample | None = None,
+    include_inside: bool = True,
+    rtol_kind: float = 1e-6,
+    rtol_degenerate: float = RTOL_DEGENERATE,
+) -> CriticalPoints:
+    """Every stagnation point inside ``bounds`` ``((xmin, ymin), (xmax, ymax))``, sorted by (y, x).
+
+    ``grid`` is the seeding grid per side (ignored when ``sample``, a :class:`GridSample`
+    already computed over the same bounds, is given: its velocities seed instead). A point
+    counts when |v| <= ``tol`` * S, S the local field scale (the sum of the sizes of the
+    terms that cancel there). Every zero at least :data:`EXCLUSION` (1e-6) x extent (the
+    bounds' larger side) from a singular point is reported, nearer ones never: next to a
+    weak element (a source of q = 1e-5 in unit flow stagnates 1e-5 from its centre) the
+    balance of the element with the rest of the field seeds Newton in closed form
+    (:func:`_centre_seeds`).
+
+    A double zero (a saddle and a node merging, or two saddles) is reported once, as
+    "degenerate". The test is relative and made on the zero's partner, not on J alone
+    (|det J| / |J|^2 is 1/2 at every simple zero of a harmonic field, merging or not):
+    where J is nearly singular against K, the sum of the sizes of the terms of J
+    (s_min < 0.1 K; K = sum |a_m| / |p - z_m|^2 plus the radial terms' |alpha| + |beta|),
+    the quadratic model v(p + d) = J d + v''(d, d) / 2 along the soft direction gives the
+    distance to a second zero (:func:`_partner_distance`). A point whose partner is within
+    ``rtol_degenerate`` (1e-5) S / K, S / K the local length, is "degenerate", and the
+    converged points within 1e-3 S / K of it are the same point: Newton converges only
+    linearly to a double root and stops about sqrt(tol) S / K short (such points get more
+    damped steps first, :func:`_polish`). Two zeros farther apart are both reported (a
+    point whose partner is predicted within two grid cells gets a ring of seeds for it).
+    ``rtol_kind`` is the relative tolerance of :func:`classify_many`.
+
+    A field that is zero everywhere has no isolated critical points and gives ``[]``;
+    so does the human's term alone, which rests on the whole band D_r <= r <= D_a: that
+    annulus is in the result's ``rest_annuli`` (:func:`rest_annuli`).
+    """
+    annuli = rest_annuli(field, bounds)
+    if annuli or (field.goal is None and field.uniform == (0.0, 0.0)
+                  and _no_obstacle_terms(field)):
+        return CriticalPoints([], annuli)  # v = 0 everywhere (or on a band): none isolated
+    (x0, y0), (x1, y1) = ((float(bounds[0][0]), float(bounds[0][1])),
+                          (float(bounds[1][0]), float(bounds[1][1])))
+    box = ((x0, y0), (x1, y1))
+    extent = max(x1 - x0, y1 - y0)
+    if sample is None:
+        xs, ys, pts = grid_points(box, grid, grid, np.float64)
+        vgrid = velocity(field, pts)
+    else:
+        # Seed from the display grid, thinned to about ``grid`` nodes per side (seeding
+        # from every display cell saves a Newton pass but costs more than one).
+        st = max(1, min(len(sample.xs), len(sample.ys)) // grid)
+        ix, iy = _thin(len(sample.xs), st), _thin(len(sample.ys), st)
+        xs, ys, vgrid = sample.xs[ix], sample.ys[iy], sample.velocity[np.ix_(iy, ix)]
+    changes = _sign_change_seeds(xs, ys, vgrid)
+    cell = max((x1 - x0) / max(len(xs) - 1, 1), (y1 - y0) / max(len(ys) - 1, 1))
+    seeds = np.concatenate((changes, _local_min_seeds(xs, ys, vgrid),
+                            _singular_seeds(field, cell)), axis=0)
+    pad = 0.05 * extent
+    lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
+    seeds = seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]
+    holo = _holo(field, float(np.hypot(*np.maximum(np.abs(lo), np.abs(hi)))))
+    centre = _centre_seeds(field, holo, extent, cell)
+    centre = centre[(centre.real >= lo[0]) & (centre.real <= hi[0]) & (centre.imag >= lo[1])
+                    & (centre.imag <= hi[1])]
+    # The closed-form seeds first: they converge in a pass or two, and the grid's seeds
+    # that follow them there are dropped.
+    base = np.concatenate((centre, seeds[:, 0] + 1j * seeds[:, 1]))
+    none = np.zeros(0, dtype=np.complex128)
+    found, _ = _refine(field, holo, base, lo, hi, extent, tol, max_iter, none,
+                       np.zeros(0))
+    if found.size == 0:
+        return CriticalPoints()
+    zc, res, scale, kscale, jacs, partner = _evaluate(field, holo, found, box, extent, tol)
+    degenerate = partner <= rtol_degenerate * scale / kscale
+    near_merge = (partner < 2 * cell) & ~degenerate
+    if near_merge.any():  # (partner is inf where J is far from singular: the usual case)
+        # A near merge: a second zero about ``partner`` away, in a direction the linear
+        # model cannot give (two saddles merging leave J = 0): rings of seeds round it.
+        rho = partner[near_merge]
+        ring = (zc[near_merge][:, None, None] + rho[:, None, None]
+                * np.array([1.0, 2.0])[None, :, None] * _PARTNER_RING[None, None, :])
+        known_r = np.minimum(1e-4 * extent, 0.1 * scale / kscale)
+        known_r[near_merge] = 0.1 * rho
+        more, _ = _refine(field, holo, ring.reshape(-1), lo, hi, extent, tol, max_iter, zc,
+                          known_r)
+        if more.size:
+            z2, r2, s2, k2, j2, p2 = _evaluate(field, holo, more, box, extent, tol)
+            zc, res = np.concatenate((zc, z2)), np.concatenate((res, r2))
+            scale, kscale = np.concatenate((scale, s2)), np.concatenate((kscale, k2))
+            jacs, partner = np.concatenate((jacs, j2)), np.concatenate((partner, p2))
+            degenerate = partner <= rtol_degenerate * scale / kscale
     if zc.shape[0] == 0:
-        return []
-    # Deduplicate: keep the best residual of each cluster within 1e-6 * extent.
-    order = np.argsort(res)
-    zc, res = zc[order], res[order]
-    near_pairs = np.abs(zc[:, None] - zc[None, :]) < 1e-6 * extent
-    dup = np.triu(near_pairs, 1).any(axis=0)
-    zc, res = zc[~dup], res[~dup]
+        return CriticalPoints()
+    # Deduplicate: degenerate points first (best residual first), each taking the points
+    # within 1e-3 S / K of it; then every other point those within 1e-6 * extent.
+    if degenerate.any():
+        order = np.lexsort((res, ~degenerate))
+        reach = np.full(zc.shape[0], 1e-6 * extent)
+        reach[degenerate] = np.maximum(
+            reach[degenerate], _DEGENERATE_MERGE * scale[degenerate] / kscale[degenerate])
+        reach = reach[order]
+        radius: NDArray[np.float64] | float = np.maximum(reach[:, None], reach[None, :])
+    else:
+        order = np.argsort(res)
+        radius = 1e-6 * extent
+    zc, res, jacs, degenerate = zc[order], res[order], jacs[order], degenerate[order]
+    dup = np.triu(np.abs(zc[:, None] - zc[None, :]) < radius, 1).any(axis=0)
+    keep = ~dup
+    zc, res, jacs, degenerate = zc[keep], res[keep], jacs[keep], degenerate[keep]
     cand = np.stack((zc.real, zc.imag), axis=-1)
     inside = inside_obstacles(field, cand)
     if not include_inside:
-        cand, res, inside = cand[~inside], res[~inside], inside[~inside]
-    jacs = jacobian(field, cand)
-    kinds, eigs = classify_many(jacs, rtol_kind)
+        cand, res, jacs, degenerate, inside = (cand[~inside], res[~inside], jacs[~inside],
+                                               degenerate[~inside], inside[~inside])
+    kinds, eigs = classify_many(jacs, rtol_kind, degenerate=degenerate)
     # By y, then x; y rounded so that points on one axis keep their x order.
     order = np.lexsort((cand[:, 0], np.round(cand[:, 1] / (1e-9 * extent))))
     # One object per critical point (a handful), not a loop over grid points.
-    return [CriticalPoint(position=cand[i].copy(), kind=kinds[i], eigenvalues=eigs[i].copy(),
-                          jacobian=jacs[i].copy(), residual=float(res[i]),
-                          inside_obstacle=bool(inside[i])) for i in order]
+    return CriticalPoints([CriticalPoint(
+        position=cand[i].copy(), kind=kinds[i], eigenvalues=eigs[i].copy(),
+        jacobian=jacs[i].copy(), residual=float(res[i]), inside_obstacle=bool(inside[i]))
+        for i in order])
 
 
 def inspect_grid(
