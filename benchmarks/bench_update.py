@@ -1,6 +1,6 @@
 """Benchmark the sandbox's default view update (run by hand; not a test).
 
-    python3 benchmarks/bench_update.py [--runs 30] [--obstacles 10]
+    python3 benchmarks/bench_update.py [--runs 30] [--obstacles 10] [--human]
 
 One update, as the sandbox does it on every drag, with 10 obstacles:
 
@@ -11,6 +11,9 @@ One update, as the sandbox does it on every drag, with 10 obstacles:
   (matplotlib counts a line traced both ways as one line, of up to ``maxlength`` in all:
   a row also times lines of up to 200 steps in all, 100 each way);
 * critical: every critical point in the bounds (seeded from the field grid).
+
+``--human`` adds a human to the scene (a human scene's field: uniform flow, obstacles and
+the human's term, no goal term), as the sandbox shows it while the human is dragged.
 
 The peer is matplotlib's streamplot on the same grid velocities and the same seeds
 (``start_points``), both directions, ``broken_streamlines=False`` (so its density mask does
@@ -58,8 +61,9 @@ BOUNDS = ((-1.5, -1.5), (1.5, 1.5))
 GOAL_RADIUS = 0.05
 
 
-def bench_scene(n_obstacles: int) -> Any:
-    """A fixed, reproducible scene: n obstacles on a jittered ring, a quasi-harmonic goal."""
+def bench_scene(n_obstacles: int, human: bool = False) -> Any:
+    """A fixed, reproducible scene: n obstacles on a jittered ring, a quasi-harmonic goal
+    (and with ``human`` a human near the goal, whose term replaces the goal's)."""
     rng = np.random.default_rng(7)
     ang = np.linspace(0, 2 * np.pi, n_obstacles, endpoint=False) + rng.uniform(-0.2, 0.2,
                                                                               n_obstacles)
@@ -68,13 +72,18 @@ def bench_scene(n_obstacles: int) -> Any:
                   "circulation": float(rng.choice([-1.0, 1.0])), "radius": 0.06,
                   "shape": "square" if i % 3 == 0 else "circle"}
                  for i, (a, r) in enumerate(zip(ang, rad, strict=True))]
-    return parse_scene({
+    data: dict[str, Any] = {
         "name": "bench", "bounds": [list(BOUNDS[0]), list(BOUNDS[1])],
         "field": {"k_t": 1.0, "uniform_speed": 0.1, "uniform_angle_deg": 90.0},
         "goal": {"position": [0.0, 1.25], "model": "quasi-harmonic", "k_g": 1.0, "k": 4.0,
                  "radius": GOAL_RADIUS},
         "obstacles": obstacles,
-    })
+    }
+    if human:
+        data["human"] = {"position": [0.1, 1.0], "follow_distance": 0.5,
+                         "safety_distance": 0.25, "attraction_gain": 1.0,
+                         "attraction_k": 4.0, "repulsion": 0.05}
+    return parse_scene(data)
 
 
 def update(field: Any, seeds: np.ndarray, max_steps: int = MAX_STEPS) -> dict[str, float]:
@@ -183,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=30, help="timed updates (median)")
     parser.add_argument("--peer-runs", type=int, default=3, help="timed streamplot runs")
     parser.add_argument("--obstacles", type=int, default=10)
+    parser.add_argument("--human", action="store_true", help="a human scene's field")
     parser.add_argument("--allocator", choices=("sandbox", "default"), default="sandbox",
                         help="'sandbox': glibc keeps freed memory, as qh-sandbox sets it "
                         "(app/allocator.py); 'default': glibc's defaults")
@@ -191,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     if allocator == "sandbox" and not keep_freed_memory():
         allocator = "default (not glibc)"
 
-    scene = bench_scene(args.obstacles)
+    scene = bench_scene(args.obstacles, args.human)
     field = compile_field(scene)
     seeds = even_seeds(BOUNDS, N_SEEDS + 40, field=field, margin=0.01)[:N_SEEDS]
 
@@ -240,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
         ("matplotlib Axes.streamplot, whole call (Agg)", full_ms, math.nan),
     ]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
-    print(f"qh-sandbox update benchmark: {args.obstacles} obstacles, {args.runs} runs "
+    print(f"qh-sandbox update benchmark: {args.obstacles} obstacles"
+          f"{' and a human' if args.human else ''}, {args.runs} runs "
           f"(streamplot: {args.peer_runs}); python {platform.python_version()}, "
           f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}, "
           f"allocator {allocator}, steal {steal:.1f} % during the timed updates")
@@ -267,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         "steal_percent": round(steal, 1),
         "speedup": round(speedup, 2),
         "obstacles": args.obstacles,
+        "human": args.human,
         "seeds": len(seeds),
         "critical_points": n_cps,
         "runs": args.runs,
