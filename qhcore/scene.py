@@ -335,13 +335,25 @@ def _inside(ob: Obstacle, p: tuple[float, float], margin: float = 0.0) -> bool:
     return math.hypot(dx, dy) < r
 
 
+def _shown(text: str, limit: int = 60) -> str:
+    r"""A key or value from a file as it may appear in a one-line message: control
+    characters escaped (a newline would break the line), at most ``limit`` characters.
+
+    >>> print(_shown("a\nb"), _shown("x" * 100)[-5:])
+    a\nb xx...
+    """
+    if not text.isprintable():
+        text = text.encode("unicode_escape").decode("ascii")
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _loc(loc: tuple[int | str, ...]) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + part
+            out += ("." if out else "") + _shown(str(part))
     return out
 
 
@@ -370,7 +382,7 @@ def _one_line(err: ValidationError, source: str) -> str:
         key = f"{key}.{inner.group(1)}" if key else inner.group(1)
         msg = inner.group(2)
     more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
-    return f"{source}: {key or '<scene>'}: {msg}{more}"
+    return f"{source}: {key or '<scene>'}: {_shown(msg, 300)}{more}"
 
 
 def parse_scene(data: Any, source: str = "<scene>") -> Scene:

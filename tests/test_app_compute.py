@@ -3,6 +3,7 @@ turn, a dead worker is replaced and its tab redraws, a tab that leaves leaves no
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import threading
@@ -16,6 +17,7 @@ from app.sandbox.compute import MIN_VERTICES, ComputePool, FieldRequest, compute
 from app.sandbox.server import SandboxServer
 from app.sandbox.wire import WireClient, has_surface
 from qhcore.scene import resolve_scene
+from tests.test_sensed import wall_scene
 
 
 def _request(k_t: float = 0.5, n: int = 2500) -> FieldRequest:
@@ -140,3 +142,46 @@ def test_a_tab_that_leaves_mid_update_leaves_nothing_behind() -> None:
         assert srv.server.get_clients() == {}
     finally:
         srv.stop()
+
+
+# --- what a frame shows ------------------------------------------------------------------
+
+
+def test_the_robots_view_shows_the_trap_the_scenes_field_has_not() -> None:
+    scene = wall_scene()
+    robot = compute_frame(FieldRequest(scene, 3600, "robot", 1.0, 6))
+    traps = [c for c in robot.critical if c.trap]
+    assert len(traps) == 1 and traps[0].kind == "stable node"
+    assert math.dist(traps[0].position, (0.0, 1.5)) == pytest.approx(2.3, abs=0.02)
+    shown = compute_frame(FieldRequest(scene, 3600, "log_speed", 1.0, 6))
+    assert not any(c.trap for c in shown.critical)
+    assert min(math.dist(c.position, traps[0].position) for c in shown.critical) > 0.1
+    assert robot.surface_glb != shown.surface_glb and robot.probe.sensed is not None
+    # while a drag lasts the robot's view skips its critical points (drawn on release)
+    quick = compute_frame(FieldRequest(scene, 3600, "robot", 1.0, 6, critical=False))
+    assert quick.critical == [] and not quick.critical_done
+
+
+def test_the_human_is_in_the_field_shown_where_it_walks() -> None:
+    """human_walks_back has no obstacles: its field used to be a flat plane."""
+    scene = resolve_scene("human_walks_back")
+    at_start = compute_frame(FieldRequest(scene, 3600, "phi", 1.0, 6))
+    assert np.ptp(at_start.height.values) > 0.1  # a well and a hill, not a plane
+    (ring,) = at_start.rest_annuli
+    assert ring.center == pytest.approx(scene.human.position)  # type: ignore[union-attr]
+    walked = compute_frame(FieldRequest(scene, 3600, "phi", 1.0, 6,
+                                        human=((5.0, 1.0), (1.2, 0.0), 0)))
+    assert walked.surface_glb != at_start.surface_glb
+    # the field shown is the command relative to the human (no speed-matching term): its
+    # rest ring (the middle of the follow band) goes where the human goes
+    assert walked.critical == [] and [r.center for r in walked.rest_annuli] == [(5.0, 1.0)]
+
+
+def test_arrows_follow_the_shown_field() -> None:
+    scene = wall_scene()
+    a = compute_frame(FieldRequest(scene, 1600, "log_speed", 1.0, 0, arrows=True))
+    b = compute_frame(FieldRequest(scene, 1600, "robot", 1.0, 0, arrows=True,
+                                   critical=False))
+    assert a.arrow_points.shape[1:] == (2, 3) and len(a.arrow_points) > 100
+    assert not np.allclose(a.arrow_points, b.arrow_points)
+    assert compute_frame(FieldRequest(scene, 1600, "phi", 1.0, 0)).arrow_points.size == 0

@@ -198,7 +198,7 @@ def test_car_stands_on_the_surface_not_in_it() -> None:
                            for x in (0.0, -robot.wheelbase)
                            for y in (robot.track / 2, -robot.track / 2)])
         assert loop.result is not None
-        ground = loop.result.height.z_at(loop.result.field, wheels)
+        ground = loop.result.height.z_at(wheels)
         assert np.ptp(ground) > 0.05, "the start is on a slope (else this tests nothing)"
         z = float(loop.robot_nodes.frame.position[2])
         assert z >= float(ground.max()) - 1e-3, (z, ground)

@@ -6,6 +6,7 @@ import json
 import struct
 
 import numpy as np
+import pytest
 
 from app.sandbox.surface import (
     build_surface,
@@ -16,7 +17,7 @@ from app.sandbox.surface import (
     strip_indices,
     surface_glb,
 )
-from qhcore.field import compile_field
+from qhcore.field import compile_field, inside_obstacles, velocity
 from qhcore.scene import resolve_scene
 
 
@@ -78,11 +79,30 @@ def test_fig3_close_up_resolves_the_saddle() -> None:
     f = compile_field(scene)
     from app.sandbox.analysis import critical_points
 
-    saddle = min(critical_points(f, scene.bounds), key=lambda c: abs(c.position[0]))
+    points, _ = critical_points(f, scene.bounds)
+    saddle = min(points, key=lambda c: abs(c.position[0]))
     assert saddle.kind == "saddle" and 0.001 < abs(saddle.position[0]) < 0.004
-    local = local_surface(f, saddle.position, 0.01, n=81)
+    local = local_surface(lambda p: velocity(f, p), lambda p: inside_obstacles(f, p),
+                          saddle.position, 0.01, n=81)
     lowest = local.vertices[np.argmin(local.vertices[:, 2])]
     assert abs(lowest[0] - saddle.position[0]) < 0.001
+
+
+def test_heights_are_the_drawn_surface() -> None:
+    """Objects, markers and lines stand on the surface as drawn: at the mesh's nodes the
+    height map gives the nodes' heights, between them the bilinear blend."""
+    scene = resolve_scene("fig4_holonomic_go_round")
+    f = compile_field(scene)
+    mesh = build_surface(f, scene.bounds, n_vertices=2000)
+    hm = mesh.height
+    nodes = mesh.vertices[:, :2].astype(np.float64)
+    np.testing.assert_allclose(hm.z_at(nodes), mesh.vertices[:, 2], atol=1e-5)
+    v = mesh.vertices.reshape(mesh.ny, mesh.nx, 3)
+    mid = 0.25 * (v[3, 5] + v[3, 6] + v[4, 5] + v[4, 6])  # the centre of a cell
+    z_mid = hm.z(np.array([0.25 * (hm.values[3, 5] + hm.values[3, 6] + hm.values[4, 5]
+                                   + hm.values[4, 6])]))[0]
+    assert hm.z_at(mid[None, :2].astype(np.float64))[0] == pytest.approx(z_mid, abs=1e-5)
+    assert np.isnan(hm.z_at(np.array([[np.nan, 0.0]]))[0])
 
 
 def test_colormap_and_plain_glb() -> None:

@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import CliRunner
 
 from app.main import main
 from qhcore.critical import KINDS
 from qhcore.scene import list_static_scenes, load_scene
+from tests.conftest import CliRunner
 
 MY_SCENES = ["fig1_two_obstacles_kt0", "fig3_two_obstacles_kt1", "rankine_half_body",
              "rankine_oval", "cylinder_circulation"]
@@ -147,9 +147,8 @@ def test_robot_scenes_add_the_robots_field(capsys: pytest.CaptureFixture[str]) -
 
 def test_table_prints_the_robots_field_and_its_traps(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from test_sensed import wall_scene
-
     from qhcore.scene import save_scene
+    from tests.test_sensed import wall_scene
 
     path = tmp_path / "wall.json"
     save_scene(wall_scene(), path)

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CliRunner
 
 from app.cli import simulate as cli_sim
 from app.main import main
 from qhcore import sim
+from tests.conftest import CliRunner
 
 CONTRACT_KEYS = {"outcome", "time", "final_position", "final_speed", "min_clearance",
                  "collisions", "human"}

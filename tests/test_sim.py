@@ -490,7 +490,7 @@ def test_stuck_kind_saddle_for_the_trapped_fig4_scene() -> None:
 
 
 def test_stuck_kind_trap_at_the_edge_of_the_sensor_range() -> None:
-    from test_sensed import wall_scene
+    from tests.test_sensed import wall_scene
 
     world = sim.build_world(wall_scene())
     out = sim.summary(world, sim.simulate(world, 30.0, 0.01).final)
@@ -523,7 +523,7 @@ def test_stuck_kind_short_of_goal_when_an_obstacle_shifts_the_goal_node() -> Non
 
 
 def test_stuck_kinds_is_vectorised_over_robots() -> None:
-    from test_sensed import wall_scene
+    from tests.test_sensed import wall_scene
 
     world = sim.build_world(wall_scene())
     starts = np.array([[0.0, -2.0], [0.0, -1.5], [2.5, -2.0], [0.0, -2.5]])

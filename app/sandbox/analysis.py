@@ -7,6 +7,7 @@ a drag costs one field evaluation on the grid plus Newton and the line tracing.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ from numpy.typing import NDArray
 from qhcore import critical as qcrit
 from qhcore import streamlines as qstream
 from qhcore.field import CompiledField, GridSample
+from qhcore.sensed import SensedField
 
 Bounds = tuple[tuple[float, float], tuple[float, float]]
 
@@ -27,18 +29,41 @@ class CriticalPoint:
     eigenvalues: tuple[complex, ...]
     inside_obstacle: bool = False
     """A real zero of the field but inside a body (drawn greyed out)."""
+    trap: bool = False
+    """In the robot's view: a stable point that is not the goal's (the robot halts there)."""
 
 
-def critical_points(field: CompiledField, bounds: Bounds,
-                    sample: GridSample | None = None) -> list[CriticalPoint]:
-    """Every stagnation point inside the bounds (``qhcore.critical``)."""
-    found = qcrit.find_critical_points(field, bounds, sample=sample)
+@dataclass(frozen=True)
+class RestAnnulus:
+    """A ring of rest points round a standing human with nothing else acting (units)."""
+
+    center: tuple[float, float]
+    inner_radius: float
+    outer_radius: float
+
+
+def _records(found: Sequence[qcrit.CriticalPoint]) -> list[CriticalPoint]:
     return [
         CriticalPoint((float(c.position[0]), float(c.position[1])), str(c.kind),
                       tuple(complex(e) for e in np.asarray(c.eigenvalues).ravel()),
-                      bool(c.inside_obstacle))
+                      bool(c.inside_obstacle), bool(getattr(c, "trap", False)))
         for c in found
     ]
+
+
+def critical_points(field: CompiledField, bounds: Bounds, sample: GridSample | None = None
+                    ) -> tuple[list[CriticalPoint], list[RestAnnulus]]:
+    """Every stagnation point inside the bounds (``qhcore.critical``), and the rest
+    annuli of a standing human."""
+    found = qcrit.find_critical_points(field, bounds, sample=sample)
+    rings = [RestAnnulus((float(r.center[0]), float(r.center[1])), float(r.inner_radius),
+                         float(r.outer_radius)) for r in getattr(found, "rest_annuli", [])]
+    return _records(found), rings
+
+
+def sensed_critical_points(sensed: SensedField) -> list[CriticalPoint]:
+    """Every zero of the robot's field, traps flagged (``qhcore.sensed``)."""
+    return _records(sensed.critical_points())
 
 
 def n_seeds(bounds: Bounds, per_side: int) -> int:

@@ -33,12 +33,42 @@ from multiprocessing.context import SpawnContext
 import numpy as np
 from numpy.typing import NDArray
 
-from app.sandbox.analysis import CriticalPoint, critical_points, streamline_segments
-from app.sandbox.surface import HeightMap, build_surface, grid_shape, hot_colours, surface_glb
-from qhcore.field import CompiledField, compile_field, sample_grid
+from app.sandbox.analysis import (
+    CriticalPoint,
+    RestAnnulus,
+    critical_points,
+    sensed_critical_points,
+    streamline_segments,
+)
+from app.sandbox.surface import (
+    HeightMap,
+    build_surface,
+    colormap,
+    grid_shape,
+    hot_colours,
+    surface_glb,
+)
+from qhcore import human as hm
+from qhcore import sim
+from qhcore.field import (
+    CompiledField,
+    GridSample,
+    compile_field,
+    grid_points,
+    inside_obstacles,
+    sample_grid,
+    singular_points,
+    velocity,
+)
 from qhcore.scene import Scene
+from qhcore.sensed import SensedField
 
-__all__ = ["ComputePool", "FieldFrame", "FieldRequest", "PoolClosed", "compute_frame"]
+__all__ = ["ComputePool", "FieldFrame", "FieldProbe", "FieldRequest", "HumanNow", "PoolClosed",
+           "compute_frame"]
+
+
+HumanNow = tuple[tuple[float, float], tuple[float, float], int]
+"""The walking human: position (units), velocity (units/s), index of its next waypoint."""
 
 
 @dataclass(frozen=True)
@@ -49,10 +79,35 @@ class FieldRequest:
     n_vertices: int
     """Surface grid vertices (the grid adapts to the bounds' aspect)."""
     surface: str
-    """"phi" or "log_speed"."""
+    """"phi", "log_speed", or "robot" (log10 |v| of the field the robot follows)."""
     height_scale: float
     density: int
     """Streamline seeds per side; 0 draws none."""
+    human: HumanNow | None = None
+    """Where the human is now (a running simulation); None: at the scene's start."""
+    critical: bool = True
+    """Compute the critical points (the robot's view skips them while a drag lasts)."""
+    arrows: bool = False
+    """Command arrows on a coarse grid."""
+
+
+@dataclass(frozen=True, eq=False)
+class FieldProbe:
+    """The field a frame shows, for close-ups: the scene's (:class:`CompiledField`) or the
+    robot's (:class:`qhcore.sensed.SensedField`)."""
+
+    scene_field: CompiledField
+    sensed: SensedField | None = None
+
+    def velocity(self, pts: NDArray[np.floating]) -> NDArray[np.floating]:
+        if self.sensed is not None:
+            return self.sensed.velocity(pts)
+        return velocity(self.scene_field, pts)
+
+    def singular_points(self) -> NDArray[np.float64]:
+        if self.sensed is not None:
+            return self.sensed.singular_points()
+        return singular_points(self.scene_field)
 
 
 @dataclass(frozen=True)
@@ -60,6 +115,9 @@ class FieldFrame:
     """Everything the field layers draw, computed from one :class:`FieldRequest`."""
 
     field: CompiledField
+    """The scene's field (obstacles, goal or human) the frame was computed for."""
+    probe: FieldProbe
+    """The field the surface shows (the robot's in the robot's view)."""
     height: HeightMap
     """How values become heights; objects and markers are placed with it."""
     surface_glb: bytes
@@ -71,37 +129,98 @@ class FieldFrame:
     line_colors: NDArray[np.uint8]
     """(M, 2, 3) RGB at both ends (black-red-yellow-white, slow to fast)."""
     critical: list[CriticalPoint]
+    rest_annuli: list[RestAnnulus]
+    arrow_points: NDArray[np.float32]
+    """(K, 2, 3) command arrows (tail, head) on the surface; empty unless asked for."""
+    arrow_colors: NDArray[np.uint8]
     compute_ms: float
+    critical_done: bool = True
+    """False when the critical points were skipped (robot's view while dragging)."""
+
+
+def _human_state(scene: Scene, human: HumanNow | None) -> hm.HumanState | None:
+    if scene.human is None:
+        return None
+    params = hm.HumanParams.from_human(scene.human)
+    if human is None:
+        return hm.human_start(params, scene.human.position)
+    (x, y), (vx, vy), target = human
+    return hm.HumanState(position=np.array([x, y]), velocity=np.array([vx, vy]),
+                         target=int(target))
 
 
 def compute_frame(req: FieldRequest) -> FieldFrame:
-    """The field layers of a scene (pure: runs in a worker process or in the caller)."""
+    """The field layers of a scene (pure: runs in a worker process or in the caller).
+
+    The scene's view shows the scene's field with the human's term where the human is
+    now; the robot's view the command field its robot follows (sensor range and fade,
+    the human as goal or obstacle with its speed term), its traps flagged."""
     t0 = time.perf_counter()
     scene = req.scene
-    f = compile_field(scene)
+    hs = _human_state(scene, req.human)
+    human_xy = None if hs is None else (float(hs.position[0]), float(hs.position[1]))
+    f = compile_field(scene, human_position=human_xy) if scene.human is not None \
+        else compile_field(scene)
     nx, ny = grid_shape(scene.bounds, req.n_vertices)
-    g = sample_grid(f, scene.bounds, nx, ny)  # one field evaluation shared by all layers
-    mesh = build_surface(f, scene.bounds, mode="phi" if req.surface == "phi" else "log_speed",
+    sensed: SensedField | None = None
+    rings: list[RestAnnulus] = []
+    crit: list[CriticalPoint] = []
+    if req.surface == "robot" and scene.robot is not None:
+        world = sim.build_world(scene)
+        sensed = SensedField.from_world(world, hs)
+        sg = sensed.sample(nx, ny)
+        g = GridSample(xs=sg.xs, ys=sg.ys, velocity=sg.velocity, speed=sg.speed,
+                       potential=np.zeros_like(sg.speed), inside=sg.inside)
+        line_field = world.field
+        mode = "log_speed"
+        if req.critical:
+            crit = sensed_critical_points(sensed)
+    else:
+        g = sample_grid(f, scene.bounds, nx, ny)  # one field evaluation shared by all layers
+        line_field = f
+        mode = "phi" if req.surface == "phi" else "log_speed"
+        if req.critical:
+            crit, rings = critical_points(f, scene.bounds, sample=g)
+    mesh = build_surface(f, scene.bounds, mode=mode,  # type: ignore[arg-type]
                          height_scale=req.height_scale, sample=g)
     pts = np.zeros((0, 2, 3), np.float32)
     rgb = np.zeros((0, 2, 3), np.uint8)
     if req.density > 0:
-        goal_r = 0.0 if scene.goal is None else scene.goal.radius
-        seg, sp = streamline_segments(f, scene.bounds, req.density, sample=g,
+        goal_r = 0.0 if scene.goal is None or scene.human is not None else scene.goal.radius
+        seg, sp = streamline_segments(line_field, scene.bounds, req.density, sample=g,
                                       goal_radius=goal_r)
         if len(seg):
-            pts, rgb = _lift_lines(f, mesh.height, seg, sp, scene.extent)
-    crit = critical_points(f, scene.bounds, sample=g)
-    return FieldFrame(field=f, height=mesh.height, surface_glb=surface_glb(mesh), nx=nx, ny=ny,
-                      line_points=pts, line_colors=rgb, critical=crit,
-                      compute_ms=1e3 * (time.perf_counter() - t0))
+            pts, rgb = _lift_lines(mesh.height, seg, sp, scene.extent)
+    probe = FieldProbe(f, sensed)
+    arrows, arrow_rgb = (_arrows(probe, mesh.height, scene) if req.arrows
+                         else (np.zeros((0, 2, 3), np.float32), np.zeros((0, 3), np.uint8)))
+    return FieldFrame(field=f, probe=probe, height=mesh.height, surface_glb=surface_glb(mesh),
+                      nx=nx, ny=ny, line_points=pts, line_colors=rgb, critical=crit,
+                      rest_annuli=rings, arrow_points=arrows, arrow_colors=arrow_rgb,
+                      compute_ms=1e3 * (time.perf_counter() - t0), critical_done=req.critical)
 
 
-def _lift_lines(f: CompiledField, hm: HeightMap, seg: NDArray[np.float32],
-                sp: NDArray[np.float32], extent: float
-                ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+def _arrows(probe: FieldProbe, hm: HeightMap, scene: Scene
+            ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """Arrows of the shown command field (direction; colour by log speed) on a coarse
+    grid outside the bodies: (K, 2, 3) tail and head on the surface, (K, 3) RGB."""
+    _, _, grid = grid_points(scene.bounds, 18, 18, np.float64)
+    p = grid.reshape(-1, 2)
+    p = p[~inside_obstacles(probe.scene_field, p)]
+    v = np.asarray(probe.velocity(p), dtype=np.float64)
+    sp = np.hypot(v[:, 0], v[:, 1])
+    u = v / np.maximum(sp, 1e-12)[:, None]
+    end = p + u * (0.035 * scene.extent)
+    z0 = hm.z_at(p) + 0.01 * scene.extent
+    seg = np.stack([np.c_[p, z0], np.c_[end, z0]], 1).astype(np.float32)
+    t = np.clip((np.log10(np.maximum(sp, 1e-9)) + 2) / 3, 0, 1)
+    return seg, colormap(1 - t)
+
+
+def _lift_lines(hm: HeightMap, seg: NDArray[np.float32], sp: NDArray[np.float32],
+                extent: float) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """Segments on the surface (a hair above it) and coloured by log speed."""
-    z = hm.z_at(f, seg) + np.float32(0.004 * extent)
+    z = hm.z_at(seg) + np.float32(0.004 * extent)
     pts = np.concatenate([seg, z[..., None].astype(np.float32)], axis=-1)
     ls = np.log10(np.maximum(sp, 1e-9))
     lo, hi = np.percentile(ls, (5, 95))

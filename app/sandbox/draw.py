@@ -9,15 +9,16 @@ human, robot start; ``/robot`` the simulated robot, trail and sensor circle.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import viser
 from numpy.typing import NDArray
 
-from app.sandbox.analysis import CriticalPoint
+from app.sandbox.analysis import CriticalPoint, RestAnnulus
 from app.sandbox.simulation import Pose
-from app.sandbox.surface import HeightMap, SurfaceMesh, colormap, surface_glb
+from app.sandbox.surface import HeightMap, SurfaceMesh, surface_glb
 from qhcore import robots as rb
 from qhcore.field import CompiledField
 from qhcore.scene import Robot, Scene
@@ -75,31 +76,16 @@ def draw_streamlines(api: viser.SceneApi, nodes: FieldNodes, points: NDArray[np.
     return points.nbytes + colors.nbytes
 
 
-def draw_arrows(api: viser.SceneApi, nodes: FieldNodes, field: CompiledField, hm: HeightMap,
-                scene: Scene, visible: bool) -> None:
-    """Arrows of the robot's command field (direction, length ~ log speed) on a coarse grid."""
-    if not visible:
+def draw_arrows(api: viser.SceneApi, nodes: FieldNodes, points: NDArray[np.float32],
+                colors: NDArray[np.uint8], extent: float, visible: bool) -> None:
+    """Arrows of the shown command field (computed with the frame) on a coarse grid."""
+    if not visible or len(points) == 0:
         if nodes.arrows is not None:
             nodes.arrows.visible = False
         return
-    from qhcore.field import grid_points, inside_obstacles, velocity
-
-    _, _, pts = grid_points(scene.bounds, 18, 18, np.float64)
-    pts = pts.reshape(-1, 2)
-    pts = pts[~inside_obstacles(field, pts)]
-    v = velocity(field, pts)
-    sp = np.linalg.norm(v, axis=1)
-    u = v / np.maximum(sp, 1e-12)[:, None]
-    length = 0.035 * scene.extent
-    end = pts + u * length
-    z0 = hm.z_at(field, pts) + 0.01 * scene.extent
-    seg = np.stack([np.c_[pts, z0], np.c_[end, z0]], 1).astype(np.float32)
-    t = np.clip((np.log10(np.maximum(sp, 1e-9)) + 2) / 3, 0, 1)
-    col = colormap(1 - t)
-    nodes.arrows = api.add_arrows("/field/arrows", seg, col,
-                                  shaft_radius=0.002 * scene.extent,
-                                  head_radius=0.006 * scene.extent,
-                                  head_length=0.012 * scene.extent)
+    nodes.arrows = api.add_arrows("/field/arrows", points, colors,
+                                  shaft_radius=0.002 * extent, head_radius=0.006 * extent,
+                                  head_length=0.012 * extent)
 
 
 @dataclass
@@ -114,18 +100,36 @@ class CriticalNodes:
     labels: list[viser.LabelHandle] = field(default_factory=list)
 
 
+TRAP_RGB = (230, 0, 230)
+"""Traps (stable points of the robot's field that are not the goal's) are magenta."""
+
+
+def kind_text(c: CriticalPoint) -> str:
+    """The point's kind in words: ``saddle``, ``trap (stable node)``, ...
+    (inside a body)."""
+    kind = f"trap ({c.kind})" if c.trap else c.kind
+    return kind + (" (inside a body)" if c.inside_obstacle else "")
+
+
 def _critical_text(i: int, c: CriticalPoint) -> str:
-    where = " (inside a body)" if c.inside_obstacle else ""
-    return f"{i}: {c.kind}{where} ({c.position[0]:.5f}, {c.position[1]:.5f})"
+    return f"{i}: {kind_text(c)} ({c.position[0]:.5f}, {c.position[1]:.5f})"
+
+
+def marker_rgb(c: CriticalPoint) -> tuple[int, int, int]:
+    if c.inside_obstacle:
+        return (150, 150, 150)
+    if c.trap:
+        return TRAP_RGB
+    return KIND_RGB.get(c.kind, (200, 200, 200))
 
 
 def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[CriticalPoint],
-                  fld: CompiledField, hm: HeightMap, extent: float) -> None:
+                  hm: HeightMap, extent: float) -> None:
     """A marker (coloured by kind, grey inside a body) and a label (kind and coordinates)
     per critical point outside the bodies."""
     xy = np.array([c.position for c in points], dtype=np.float64).reshape(-1, 2)
-    z = hm.z_at(fld, xy) + 0.01 * extent
-    key = (tuple((c.kind, c.inside_obstacle) for c in points), extent)
+    z = hm.z_at(xy) + 0.01 * extent
+    key = (tuple((c.kind, c.inside_obstacle, c.trap) for c in points), extent)
     if nodes.frame is not None and key == nodes.key:
         for i, (c, zi) in enumerate(zip(points, z, strict=True)):
             nodes.markers[i].position = (c.position[0], c.position[1], float(zi))
@@ -136,7 +140,7 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
     nodes.frame = api.add_frame("/critical", show_axes=False)
     nodes.markers, nodes.labels = [], []
     for i, (c, zi) in enumerate(zip(points, z, strict=True)):
-        colour = (150, 150, 150) if c.inside_obstacle else KIND_RGB.get(c.kind, (200, 200, 200))
+        colour = marker_rgb(c)
         nodes.markers.append(api.add_icosphere(
             f"/critical/p{i}", radius=0.012 * extent, color=colour,
             position=(c.position[0], c.position[1], float(zi)), subdivisions=2))
@@ -148,14 +152,23 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
             visible=not c.inside_obstacle))
 
 
-def critical_markdown(points: list[CriticalPoint]) -> str:
-    if not points:
-        return "_No critical point inside the bounds._"
-    rows = ["| # | kind | x | y |", "|---|---|---|---|"]
-    rows += [f"| {i} | {c.kind}{' (inside a body)' if c.inside_obstacle else ''} "
-             f"| {c.position[0]:.6f} | {c.position[1]:.6f} |"
-             for i, c in enumerate(points)]
-    return "\n".join(rows)
+def critical_markdown(points: list[CriticalPoint], rings: Sequence[RestAnnulus] = (),
+                      done: bool = True) -> str:
+    """The panel's table of critical points (and rest rings round a standing human)."""
+    if not done:
+        return "_Critical points of the robot's field: computed when the drag ends._"
+    lines = []
+    if points:
+        lines = ["| # | kind | x | y |", "|---|---|---|---|"]
+        lines += [f"| {i} | {kind_text(c)} | {c.position[0]:.6f} | {c.position[1]:.6f} |"
+                  for i, c in enumerate(points)]
+    else:
+        lines = ["_No critical point inside the bounds._"]
+    for r in rings:
+        lines.append(f"\nEvery point between {r.inner_radius:.3g} and {r.outer_radius:.3g} "
+                     f"from ({r.center[0]:.3g}, {r.center[1]:.3g}) is a rest point (the "
+                     "standing human's follow band).")
+    return "\n".join(lines)
 
 
 def draw_inspect(api: viser.SceneApi, nodes: CriticalNodes, local: SurfaceMesh | None,
@@ -228,7 +241,7 @@ def _object_positions(scene: Scene, fld: CompiledField, hm: HeightMap
     named = [("goal", scene.goal), ("human", scene.human), ("robot_start", scene.robot)]
     pts = [(n, o.position) for n, o in named if o is not None]
     if pts:
-        z = hm.z_at(fld, np.array([p for _, p in pts], dtype=np.float64))
+        z = hm.z_at(np.array([p for _, p in pts], dtype=np.float64))
         for (name, p), zi in zip(pts, z, strict=True):
             out[f"/objects/{name}"] = (float(p[0]), float(p[1]), float(zi))
     return out
@@ -292,7 +305,7 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: Com
             thickness=1.0, thickness_units="screen")
         way = np.array([hum.position, *hum.waypoints], dtype=np.float64)
         if len(way) > 1:
-            wz = hm.z_at(fld, way) + 0.006 * ext
+            wz = hm.z_at(way) + 0.006 * ext
             p = np.c_[way, wz].astype(np.float32)
             api.add_line_segments("/objects/human_path", np.stack([p[:-1], p[1:]], 1),
                                   (30, 200, 80), thickness=2.0, thickness_units="screen")

@@ -32,7 +32,10 @@ UPLOAD_PART_BYTES = 512 * 1024
 """viser's client sends a file in parts of this size."""
 UPLOAD_PREFIX = "upload: "
 """The scene dropdown's entry for an uploaded scene (choosing a static one again works)."""
-SurfaceLabel = {"Phi (potential)": "phi", "log10 speed |v|": "log_speed"}
+SurfaceLabel = {"Phi (potential)": "phi", "log10 speed |v|": "log_speed",
+                "robot's view: log10 |v| it follows": "robot"}
+"""Surface choices: the scene's potential, its speed, or the field the robot follows (its
+sensor range and fade, the human's role; traps marked)."""
 
 
 @dataclass
@@ -82,6 +85,7 @@ class GuiHandles:
     # robot and human
     max_speed: viser.GuiSliderHandle[float]
     sensor_range: viser.GuiSliderHandle[float]
+    sensor_noise: viser.GuiSliderHandle[float]
     human_speed: viser.GuiSliderHandle[float]
     follow_distance: viser.GuiSliderHandle[float]
     safety_distance: viser.GuiSliderHandle[float]
@@ -166,6 +170,10 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
         sim_status = gui.add_markdown("")
         max_speed = gui.add_slider("Robot max speed", 0.01, 10.0, 0.01, 1.0)
         sensor_range = gui.add_slider("Sensor range", 0.01, 10.0, 0.01, 1.0)
+        sensor_noise = gui.add_slider("Sensor noise (std dev)", 0.0, 1.0, 0.001, 0.0,
+                                      hint="Gaussian noise on the sensed positions of the "
+                                      "obstacles and the human, drawn every step; the "
+                                      "trail shows its effect")
         human_speed = gui.add_slider("Human speed", 0.0, 5.0, 0.01, 1.0)
         follow_distance = gui.add_slider("Follow distance", 0.02, 10.0, 0.01, 2.0)
         safety_distance = gui.add_slider("Safety distance", 0.01, 10.0, 0.01, 1.0)
@@ -185,6 +193,7 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
         ob_radius=ob_radius, ob_shape=ob_shape, ob_add=ob_add, ob_remove=ob_remove,
         critical_list=critical_list, critical_select=critical_select, inspect=inspect,
         overview=overview, max_speed=max_speed, sensor_range=sensor_range,
+        sensor_noise=sensor_noise,
         human_speed=human_speed, follow_distance=follow_distance,
         safety_distance=safety_distance, play=play, pause=pause, step=step, reset=reset,
         time_scale=time_scale, banner=banner, sim_status=sim_status, plots=plots,
@@ -332,6 +341,7 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         ("field", "uniform_angle_deg", h.uniform_angle_deg),
         ("goal", "k_g", h.k_g), ("goal", "k", h.k),
         ("robot", "max_speed", h.max_speed), ("robot", "sensor_range", h.sensor_range),
+        ("robot", "sensor_noise", h.sensor_noise),
         ("human", "speed", h.human_speed), ("human", "follow_distance", h.follow_distance),
         ("human", "safety_distance", h.safety_distance),
     ):
@@ -471,13 +481,16 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
         _set_slider(h.k_g, scene.goal.k_g, 10.0)
         _set_slider(h.k, scene.goal.k, 50.0)
     r = scene.robot
-    h.max_speed.disabled = h.sensor_range.disabled = r is None
+    h.max_speed.disabled = h.sensor_range.disabled = h.sensor_noise.disabled = r is None
     h.play.disabled = h.step.disabled = r is None
     if r is not None:
         _set_slider(h.max_speed, r.max_speed, max(10.0, 2 * r.max_speed))
         h.sensor_range.max = max(2.0 * ext, float(r.sensor_range or 0.0))
         h.sensor_range.step = round(ext / 1000.0, 4) or 0.001
         _put(h.sensor_range, float(r.sensor_range) if r.sensor_range else h.sensor_range.max)
+        h.sensor_noise.max = max(0.05 * ext, float(r.sensor_noise))
+        h.sensor_noise.step = round(ext / 10000.0, 5) or 0.0001
+        _put(h.sensor_noise, float(r.sensor_noise))
     hum = scene.human
     for handle in (h.human_speed, h.follow_distance, h.safety_distance):
         handle.disabled = hum is None
@@ -524,7 +537,8 @@ def legend_html(mode: str, quantiles: tuple[float, ...]) -> str:
     """A CSS gradient bar (viridis stops) labelled with the values at 0, 25, 50, 75, 100 %
     of the colour map (the map follows the values' quantiles between the clip limits)."""
     stops = "#440154,#472c7a,#3b518b,#2c718e,#21908d,#27ad81,#5cc863,#aadc32,#fde725"
-    label = "Phi" if mode == "phi" else "log10 |v|"
+    label = {"phi": "Phi", "log_speed": "log10 |v|",
+             "robot": "log10 |v| of the robot's own field"}.get(mode, mode)
     q = list(quantiles) or [0.0, 1.0]
     ticks = [q[round(i * (len(q) - 1) / 4)] for i in range(5)]
     spans = "".join(f"<span>{v:.3g}</span>" for v in ticks)

@@ -22,7 +22,7 @@ import viser
 
 from app.sandbox import draw
 from app.sandbox.analysis import CriticalPoint
-from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest, PoolClosed
+from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest, HumanNow, PoolClosed
 from app.sandbox.gui import (
     GuiHandles,
     legend_html,
@@ -32,15 +32,17 @@ from app.sandbox.gui import (
 )
 from app.sandbox.interaction import Gizmos, build_gizmos, place_gizmos
 from app.sandbox.safe_text import plain_text
-from app.sandbox.simulation import OUTCOME_TEXT, Pose, SimRunner
+from app.sandbox.simulation import Pose, SimRunner
 from app.sandbox.state import SandboxState, Snapshot
 from app.sandbox.surface import HeightMap, local_surface
 from qhcore import robots as rb
-from qhcore.field import singular_points
+from qhcore.field import inside_obstacles
 from qhcore.scene import Robot, Scene
 
 FRAME_S = 1.0 / 30.0
 """Loop period while the simulation plays, s."""
+HUMAN_REFRESH_S = 0.2
+"""While the human walks, the field (its term is part of it) is redrawn this often."""
 DRAG_VERTICES = 14400
 """Surface vertices while a drag is in progress (full resolution on release)."""
 
@@ -72,6 +74,8 @@ class LoopStats:
     robot_xy: tuple[float, float] = (math.nan, math.nan)
     sim_time: float = 0.0
     outcome: str | None = None
+    """What the banner shows (the live outcome, see :attr:`SimRunner.shown`)."""
+    stuck_kind: str | None = None
 
 
 ERROR_RETRY_S = (0.2, 2.0)
@@ -104,6 +108,9 @@ class SandboxLoop(threading.Thread):
         self._last_tick = time.perf_counter()
         self._last_plot = 0.0
         self._sim_scene: Scene = state.scene
+        self._field_human: HumanNow | None = None
+        """Where the human was in the field drawn last."""
+        self._field_time = 0.0
         self.updated = threading.Event()
         """Set after every pass that drew the field (tests wait on it)."""
 
@@ -143,7 +150,8 @@ class SandboxLoop(threading.Thread):
         if not snap.dirty and not sim_changed:
             return
         # compute outside atomic(): the frame comes from a worker process
-        frame = self._compute(snap) if "field" in snap.dirty or self.result is None else None
+        need = "field" in snap.dirty or self.result is None or self._human_walked(snap)
+        frame = self._compute(snap) if need else None
         if self.state.closed:
             return
         with self.target.atomic():
@@ -172,22 +180,45 @@ class SandboxLoop(threading.Thread):
             if not idle_drag and (sim_changed or "robot" in snap.dirty or "field" in snap.dirty):
                 self._draw_robot(snap)
         self.target.flush()
-        if "field" in snap.dirty:
+        if frame is not None:
             self.updated.set()
 
     # -- layers ----------------------------------------------------------------------------
 
     def _compute(self, snap: Snapshot) -> FieldFrame:
         """The field frame for a snapshot; while dragging at the drag resolution, lowered
-        further when many tabs share the workers (see :meth:`ComputePool.budget`)."""
+        further when many tabs share the workers (see :meth:`ComputePool.budget`). The
+        robot's view computes its critical points once the drag ends (they cost tens of
+        milliseconds); until then none are drawn rather than stale ones."""
         v = snap.view
         density = v.streamline_density if v.show_streamlines else 0
         n_vertices = v.n_vertices
         if snap.dragging:
             n_vertices, density = self.pool.budget(DRAG_VERTICES, density,
                                                    self.pool.busy_tabs())
-        req = FieldRequest(snap.scene, n_vertices, v.surface, v.height_scale, density)
+        surface = v.surface if v.surface != "robot" or snap.scene.robot is not None \
+            else "log_speed"
+        req = FieldRequest(snap.scene, n_vertices, surface, v.height_scale, density,
+                           human=self.runner.human_now(),
+                           critical=not (snap.dragging and surface == "robot"),
+                           arrows=v.show_arrows)
+        self._field_human = req.human
+        self._field_time = time.monotonic()
         return self.pool.compute(req, self.tab)
+
+    def _human_walked(self, snap: Snapshot) -> bool:
+        """The human's term is part of the field shown: redraw the field while it walks
+        (at most :data:`HUMAN_REFRESH_S` apart, once it has moved a visible bit)."""
+        now = self.runner.human_now()
+        if now is None or self.result is None or snap.scene.human is None:
+            return False
+        if time.monotonic() - self._field_time < HUMAN_REFRESH_S:
+            return False
+        before = self._field_human
+        if before is None:
+            return True
+        moved = math.hypot(now[0][0] - before[0][0], now[0][1] - before[0][1])
+        return moved > 0.004 * snap.scene.extent
 
     def _draw_field(self, snap: Snapshot, res: FieldFrame) -> None:
         v = snap.view
@@ -198,14 +229,15 @@ class SandboxLoop(threading.Thread):
         nbytes = draw.draw_surface(api, self.field_nodes, res.surface_glb, visible=not inspecting)
         nbytes += draw.draw_streamlines(api, self.field_nodes, res.line_points, res.line_colors,
                                         v.show_streamlines and not inspecting)
-        draw.draw_arrows(api, self.field_nodes, res.field, res.height, snap.scene,
-                         v.show_arrows and not inspecting)
-        draw.draw_critical(api, self.critical_nodes, res.critical, res.field, res.height,
+        draw.draw_arrows(api, self.field_nodes, res.arrow_points, res.arrow_colors,
+                         snap.scene.extent, v.show_arrows and not inspecting)
+        draw.draw_critical(api, self.critical_nodes, res.critical, res.height,
                            snap.scene.extent)
         if self.critical_nodes.frame is not None and inspecting:
             self.critical_nodes.frame.visible = False
         _set_content(self.gui.legend, legend_html(v.surface, res.height.quantiles))
-        _set_content(self.gui.critical_list, draw.critical_markdown(res.critical))
+        _set_content(self.gui.critical_list,
+                     draw.critical_markdown(res.critical, res.rest_annuli, res.critical_done))
         opts = tuple(f"{i}: {c.kind}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
             self.gui.critical_select.options = opts
@@ -222,11 +254,8 @@ class SandboxLoop(threading.Thread):
         return self.result.height
 
     def _height_fn(self, hm: HeightMap) -> Callable[[tuple[float, float]], float]:
-        assert self.result is not None
-        f = self.result.field
-
         def h(xy: tuple[float, float]) -> float:
-            return float(hm.z_at(f, np.array([xy], dtype=np.float64))[0])
+            return float(hm.z_at(np.array([xy], dtype=np.float64))[0])
         return h
 
     def _sync_gui(self, snap: Snapshot) -> None:
@@ -261,11 +290,12 @@ class SandboxLoop(threading.Thread):
             if "camera" in snap.dirty:
                 self._camera_overview(snap.scene)
             return
-        sing = singular_points(res.field)
+        sing = res.probe.singular_points()
         p = np.asarray(point.position)
         dist = float(np.min(np.linalg.norm(sing - p, axis=1))) if len(sing) else snap.scene.extent
         half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6)
-        local = local_surface(res.field, point.position, half)
+        local = local_surface(res.probe.velocity,
+                              lambda pts: inside_obstacles(res.field, pts), point.position, half)
         base = float(self._height_fn(self._height())(point.position))
         draw.draw_inspect(api, self.critical_nodes, local, point, base, half)
         if "camera" in snap.dirty:
@@ -299,17 +329,17 @@ class SandboxLoop(threading.Thread):
         if snap.sim.playing and self.runner.can_run:
             n += max(1, min(400, round(min(wall_s, 0.25) * snap.sim.time_scale
                                        / self.runner.dt)))
-        before = self.runner.outcome
+        before = self.runner.events
         for _ in range(n):
             if not self.runner.can_run:
                 break
             self.runner.step()
             changed = True
-            if before is None and self.runner.outcome is not None:
+            if self.runner.events != before:
                 break
-        if snap.sim.playing and (not self.runner.can_run or
-                                 (before is None and self.runner.outcome is not None)):
-            # pause on the first outcome; Play continues (the physics goes on)
+        if snap.sim.playing and (not self.runner.can_run or self.runner.events != before):
+            # pause on each new outcome; Play goes on (the physics goes on: a stuck robot
+            # leaves its saddle when k_t is raised, and the banner then says what is next)
             self.state.control_sim(playing=False)
         return changed
 
@@ -323,22 +353,22 @@ class SandboxLoop(threading.Thread):
             self._robot_model = model
         r = self.runner
         hm = self._height()
-        f = self.result.field
         trail = np.asarray(r.trail[-2000:], dtype=np.float64).reshape(-1, 2)
-        trail_z = hm.z_at(f, trail) + 0.004 * scene.extent if len(trail) else np.zeros(0)
+        trail_z = hm.z_at(trail) + 0.004 * scene.extent if len(trail) else np.zeros(0)
         # the body is level: stand it on the highest surface point under its footprint,
         # else on a slope the car's rear wheels and half its body sink into the surface
-        z = float(np.max(hm.z_at(f, _footprint(r.pose, scene.robot, scene.extent))))
-        hz = 0.0 if r.human is None else float(hm.z_at(f, np.array([r.human]))[0])
+        z = float(np.max(hm.z_at(_footprint(r.pose, scene.robot, scene.extent))))
+        hz = 0.0 if r.human is None else float(hm.z_at(np.array([r.human]))[0])
         draw.draw_robot(api, self.robot_nodes, r.pose, z, scene.robot, trail,
                         trail_z.astype(np.float32), r.human if r.time > 0 else None, hz,
                         scene.extent, self.object_nodes.handles.get("/objects/human"))
         self.stats.robot_xy = (r.pose.x, r.pose.y)
         self.stats.sim_time = r.time
-        self.stats.outcome = r.outcome
+        self.stats.outcome = r.shown
+        self.stats.stuck_kind = r.stuck_kind
         g = self.gui
-        if r.outcome is not None:
-            g.banner.content = f"## Outcome: {OUTCOME_TEXT.get(r.outcome, r.outcome)}"
+        if r.banner is not None:
+            g.banner.content = f"## {r.banner}"
         elif scene.robot is None:
             g.banner.content = "_This scene has no robot._"
         else:

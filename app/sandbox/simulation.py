@@ -17,10 +17,17 @@ from qhcore.scene import Scene
 
 OUTCOME_TEXT = {
     "running": "running",
-    "reached_goal": "reached goal",
-    "stuck": "stuck at a saddle",
+    "reached_goal": "reached the goal",
+    "stuck": "stuck",
     "collision": "collision",
     "timeout": "timeout",
+}
+STUCK_TEXT = {
+    "saddle": "stuck at a saddle of its field",
+    "trap": "trapped: a stable point of the field it follows that is not the goal",
+    "short_of_goal": "stopped short of the goal: the goal's stable point moved {miss:.3g} "
+                     "away",
+    None: "stuck (no equilibrium found where it stands)",
 }
 TRAIL_MAX = 4000
 HISTORY_MAX = 3000
@@ -50,6 +57,15 @@ class SimRunner:
     trail: list[tuple[float, float]] = field(default_factory=list)
     history: list[tuple[float, float, float, float]] = field(default_factory=list)
     """(t s, speed units/s, steering angle deg, distance to human units) per step."""
+    shown: str | None = field(init=False, default=None)
+    """The outcome the banner shows now: the robot's current status when it is not
+    running (reached_goal, stuck, collision); cleared when a stuck robot moves on."""
+    stuck_kind: str | None = field(init=False, default=None)
+    """Why it is stuck (:data:`qhcore.sim.STUCK_KIND_NAMES`), while ``shown == "stuck"``."""
+    goal_miss: float = field(init=False, default=math.nan)
+    """The goal's stable point's distance from the goal, for "short_of_goal"."""
+    events: int = field(init=False, default=0)
+    """Bumped whenever :attr:`shown` becomes a new outcome (the loop pauses on it)."""
 
     def __post_init__(self) -> None:
         self.reset(self.scene)
@@ -62,6 +78,8 @@ class SimRunner:
         self.state = None if self.world is None else sim.initial_state(self.world)
         self.trail = [] if self.state is None else [self._xy()]
         self.history = []
+        self.shown, self.stuck_kind, self.goal_miss = None, None, math.nan
+        self._note_status()
 
     def _xy(self) -> tuple[float, float]:
         assert self.state is not None
@@ -88,10 +106,47 @@ class SimRunner:
 
     @property
     def outcome(self) -> str | None:
-        """The first non-running status (latched), or None."""
+        """The first non-running status (latched, as ``simulate`` reports it), or None."""
         if self.state is None or int(self.state.outcome[0]) == sim.RUNNING:
             return None
         return sim.STATUS_NAMES[int(self.state.outcome[0])]
+
+    @property
+    def banner(self) -> str | None:
+        """What happened, in words, or None while the robot is on its way."""
+        if self.shown is None:
+            return None
+        if self.shown == "stuck":
+            return STUCK_TEXT.get(self.stuck_kind, STUCK_TEXT[None]).format(miss=self.goal_miss)
+        return OUTCOME_TEXT.get(self.shown, self.shown)
+
+    def _note_status(self) -> None:
+        """Follow the live status: a new outcome is shown (and counted as an event); a
+        stuck robot that moves on clears it."""
+        if self.state is None:
+            return
+        status = sim.STATUS_NAMES[int(self.state.status[0])]
+        if status == "running":
+            if self.shown in ("stuck", "reached_goal"):
+                self.shown, self.stuck_kind = None, None
+            return
+        if status == self.shown:
+            return
+        self.shown = status
+        self.events += 1
+        if status == "stuck" and self.world is not None:
+            kinds = sim.stuck_kinds(self.world, self.state)
+            self.stuck_kind = kinds.names()[0]
+            self.goal_miss = float(kinds.goal_miss[0])
+
+    def human_now(self) -> tuple[tuple[float, float], tuple[float, float], int] | None:
+        """The walking human (position, velocity, next waypoint) once the run has started;
+        None before (the field shows it at the scene's start) or without a human."""
+        if self.state is None or self.state.human is None or self.time == 0.0:
+            return None
+        h = self.state.human
+        return ((float(h.position[0]), float(h.position[1])),
+                (float(h.velocity[0]), float(h.velocity[1])), int(h.target))
 
     @property
     def status(self) -> str:
@@ -118,6 +173,7 @@ class SimRunner:
         if scene.robot.position != old.robot.position:
             self.state = sim.place_robot(self.state, scene.robot.position)
             self.trail.append(self._xy())
+            self._note_status()
         if scene.human is not None and old.human is not None and \
                 scene.human.position != old.human.position:
             self.state = sim.place_human(self.world, self.state, scene.human.position)
@@ -127,6 +183,7 @@ class SimRunner:
         if self.world is None or self.state is None:
             return
         self.state = sim.step(self.world, self.state, self.dt)
+        self._note_status()
         self.trail.append(self._xy())
         if len(self.trail) > TRAIL_MAX:
             del self.trail[: len(self.trail) - TRAIL_MAX]

@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 import math
 import struct
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -26,9 +27,7 @@ from qhcore.field import (
     CompiledField,
     GridSample,
     inside_obstacles,
-    potential,
     sample_grid,
-    speed,
 )
 
 Bounds = tuple[tuple[float, float], tuple[float, float]]
@@ -87,7 +86,12 @@ def grid_shape(bounds: Bounds, n_vertices: int) -> tuple[int, int]:
 
 @dataclass(frozen=True)
 class HeightMap:
-    """How a field value becomes a display height (z), shared by every layer on the surface."""
+    """How a field value becomes a display height (z), shared by every layer on the surface.
+
+    It keeps the surface's own grid of values, so everything placed on the surface (objects,
+    markers, streamlines, the robot and its trail) takes its height from the surface as
+    drawn (bilinear between the grid's nodes), whichever field the surface shows.
+    """
 
     mode: SurfaceMode
     lo: float
@@ -95,12 +99,32 @@ class HeightMap:
     z_extent: float
     """Height of the full value range at height_scale 1, display units."""
     height_scale: float
+    values: NDArray[np.float32] = field(default_factory=lambda: np.zeros((2, 2), np.float32))
+    """(ny, nx) the surface quantity (Phi or log10 |v|) at the grid's nodes, finite."""
+    origin: tuple[float, float] = (0.0, 0.0)
+    """(x, y) of node [0, 0], units."""
+    spacing: tuple[float, float] = (1.0, 1.0)
+    """(dx, dy) between nodes, units."""
+    quantiles: tuple[float, ...] = ()
+    """Values at evenly spaced quantiles of the grid (outside bodies), lo..hi."""
 
-    def value(self, field: CompiledField, pts: NDArray[np.floating]) -> NDArray[np.floating]:
-        """The raw surface quantity (Phi or log10 |v|) at points (..., 2)."""
-        if self.mode == "phi":
-            return potential(field, pts)
-        return np.log10(np.maximum(speed(field, pts), 1e-12))
+    def value_at(self, pts: NDArray[np.floating]) -> NDArray[np.float64]:
+        """The surface quantity at points (..., 2), bilinear between the grid's nodes
+        (clamped to the grid)."""
+        p = np.asarray(pts, dtype=np.float64)
+        v = self.values
+        ny, nx = v.shape
+        fx = np.clip((p[..., 0] - self.origin[0]) / self.spacing[0], 0.0, nx - 1.0)
+        fy = np.clip((p[..., 1] - self.origin[1]) / self.spacing[1], 0.0, ny - 1.0)
+        bad = np.isnan(fx) | np.isnan(fy)  # no robot yet: a nan pose has no height
+        if bad.any():
+            fx, fy = np.where(bad, 0.0, fx), np.where(bad, 0.0, fy)
+        ix = np.minimum(fx.astype(np.intp), nx - 2)
+        iy = np.minimum(fy.astype(np.intp), ny - 2)
+        tx, ty = fx - ix, fy - iy
+        out = ((v[iy, ix] * (1 - tx) + v[iy, ix + 1] * tx) * (1 - ty)
+               + (v[iy + 1, ix] * (1 - tx) + v[iy + 1, ix + 1] * tx) * ty)
+        return np.where(bad, np.nan, out) if bad.any() else out
 
     def z(self, values: NDArray[np.floating]) -> NDArray[np.float32]:
         """Display height of values (clipped to the map's range)."""
@@ -108,11 +132,9 @@ class HeightMap:
         t = (np.clip(values, self.lo, self.hi) - self.lo) / span
         return (t * (self.height_scale * self.z_extent)).astype(np.float32)
 
-    def z_at(self, field: CompiledField, pts: NDArray[np.floating]) -> NDArray[np.float32]:
-        return self.z(self.value(field, pts))
-
-    quantiles: tuple[float, ...] = ()
-    """Values at evenly spaced quantiles of the grid (outside bodies), lo..hi."""
+    def z_at(self, pts: NDArray[np.floating]) -> NDArray[np.float32]:
+        """Height of the surface as drawn at points (..., 2), display units."""
+        return self.z(self.value_at(pts))
 
     def t(self, values: NDArray[np.floating]) -> NDArray[np.float32]:
         """Colour-map coordinate in [0, 1]: the value's quantile, so a skewed Phi still
@@ -163,7 +185,7 @@ def _faces(nx: int, ny: int) -> NDArray[np.uint32]:
 
 
 def build_surface(
-    field: CompiledField,
+    field: CompiledField | None,
     bounds: Bounds,
     *,
     mode: SurfaceMode = "phi",
@@ -175,6 +197,8 @@ def build_surface(
     """The coloured height mesh over the bounds (from ``sample`` when given, which must
     cover the same bounds; else from a new grid of about ``n_vertices``)."""
     if sample is None:
+        if field is None:
+            raise ValueError("build_surface: give a field or a sample")
         nx, ny = grid_shape(bounds, n_vertices)
         g = sample_grid(field, bounds, nx, ny)
     else:
@@ -191,9 +215,11 @@ def build_surface(
     (x0, y0), (x1, y1) = bounds
     extent = max(x1 - x0, y1 - y0)
     qs = np.maximum.accumulate(qs + np.arange(len(qs)) * 1e-12 * max(abs(hi - lo), 1e-12))
+    vals = np.where(np.isfinite(vals), vals, hi).astype(np.float32)
     hm = HeightMap(mode=mode, lo=lo, hi=hi, z_extent=0.25 * extent, height_scale=height_scale,
+                   values=vals, origin=(float(g.xs[0]), float(g.ys[0])),
+                   spacing=(float(g.xs[1] - g.xs[0]), float(g.ys[1] - g.ys[0])),
                    quantiles=tuple(float(v) for v in qs))
-    vals = np.where(np.isfinite(vals), vals, hi)
     z = hm.z(vals)
     verts = np.empty((ny, nx, 3), dtype=np.float32)
     verts[..., 0] = g.xs[None, :]
@@ -208,13 +234,21 @@ def build_surface(
 
 
 def local_surface(
-    field: CompiledField, centre: tuple[float, float], half_width: float, n: int = 61,
+    velocity_fn: Callable[[NDArray[np.floating]], NDArray[np.floating]],
+    inside_fn: Callable[[NDArray[np.floating]], NDArray[np.bool_]],
+    centre: tuple[float, float], half_width: float, n: int = 61,
 ) -> SurfaceMesh:
-    """A fine close-up of log10 |v| around a point (the paper's Fig. 3), its own height map."""
+    """A fine close-up of log10 |v| around a point (the paper's Fig. 3), its own height
+    map, for the field ``velocity_fn`` ((..., 2) float64 points -> velocities) shows."""
     cx, cy = centre
     b: Bounds = ((cx - half_width, cy - half_width), (cx + half_width, cy + half_width))
-    return build_surface(field, b, mode="log_speed", n_vertices=n * n,
-                         clip_percentiles=(0.0, 100.0))
+    xs = np.linspace(b[0][0], b[1][0], n)
+    ys = np.linspace(b[0][1], b[1][1], n)
+    pts = np.stack(np.meshgrid(xs, ys), axis=-1)
+    v = np.asarray(velocity_fn(pts), dtype=np.float64)
+    g = GridSample(xs=xs, ys=ys, velocity=v, speed=np.hypot(v[..., 0], v[..., 1]),
+                   potential=np.zeros((n, n)), inside=inside_fn(pts))
+    return build_surface(None, b, mode="log_speed", sample=g, clip_percentiles=(0.0, 100.0))
 
 
 def _srgb_to_linear(rgb: NDArray[np.uint8]) -> NDArray[np.uint8]:
