@@ -38,13 +38,16 @@ from pydantic import (
 )
 
 __all__ = [
+    "MAX_LESSON_STEPS",
     "MAX_MAGNITUDE",
     "MAX_OBSTACLES",
     "MAX_WAYPOINTS",
     "STATIC_SCENES_DIR",
+    "CameraPose",
     "FieldParams",
     "Goal",
     "Human",
+    "LessonStep",
     "Obstacle",
     "Robot",
     "Scene",
@@ -58,6 +61,7 @@ __all__ = [
     "save_scene",
     "scene_json_schema",
     "scene_to_dict",
+    "scenes_in_lesson_order",
     "write_json_schema",
 ]
 
@@ -72,6 +76,8 @@ MAX_OBSTACLES = 200
 """Most obstacles a scene may have (the sandbox draws every one on every update)."""
 MAX_WAYPOINTS = 1000
 """Most waypoints a human may have."""
+MAX_LESSON_STEPS = 50
+"""Most steps a lesson may have."""
 MAX_MAGNITUDE = 1e9
 """Largest |value| a scene number may have: beyond it products in the field (q / r^2 near
 a centre, the Jacobian's squares) could overflow, so such input is refused up front."""
@@ -249,6 +255,40 @@ class Simulation(_Frozen):
     """Seed of the sensor-noise generator (``robot.sensor_noise``); ``--seed`` overrides it."""
 
 
+class CameraPose(_Frozen):
+    """A camera pose for a lesson step, scene units (z up)."""
+
+    position: tuple[Finite, Finite, Finite]
+    look_at: tuple[Finite, Finite, Finite]
+
+
+class LessonStep(_Frozen):
+    """One step of a lesson: what to say, and what the sandbox sets when the step opens.
+
+    Every key but ``title`` is optional; what a step does not set stays as it was."""
+
+    title: Annotated[str, Field(min_length=1, max_length=120)]
+    text: Annotated[str, Field(max_length=4000)] = ""
+    """Markdown shown under the title (raw HTML is shown as text)."""
+    scene: Annotated[str, Field(max_length=200)] | None = None
+    """A shipped scene to open at this step (its name in static_scenes/, no path)."""
+    k_t: Finite | None = None
+    """Vortex gain to set, as the k_t slider would."""
+    surface: Literal["phi", "log_speed", "robot"] | None = None
+    """Surface to show: Phi, log10 |v|, or the robot's view."""
+    streamlines: bool | None = None
+    tracers: bool | None = None
+    """Tracer particles flowing with the field."""
+    camera: Literal["overview", "top"] | CameraPose | None = None
+    inspect: Literal["saddle", "trap", "stable node"] | None = None
+    """Fly to the first critical point of this kind (in the order of the list) and show
+    its close-up."""
+    reset: bool = False
+    """Put the robot (and the human) back at the start first."""
+    play: bool | None = None
+    """Play the simulation from where it is (True) or pause it (False)."""
+
+
 class Scene(_Frozen):
     """One scene file. ``bounds`` is ``((xmin, ymin), (xmax, ymax))`` in scene units."""
 
@@ -262,6 +302,8 @@ class Scene(_Frozen):
     robot: Robot | None = None
     human: Human | None = None
     simulation: Simulation | None = None
+    lesson: Annotated[tuple[LessonStep, ...], Field(max_length=MAX_LESSON_STEPS)] = ()
+    """Ordered lesson steps the panel walks through with Back and Next."""
 
     @model_validator(mode="after")
     def _consistent(self) -> Scene:
@@ -358,7 +400,8 @@ def _loc(loc: tuple[int | str, ...]) -> str:
 
 
 _SCENE_KEYS = frozenset(name for model in (Scene, FieldParams, Goal, Obstacle, Robot, Human,
-                                           Simulation) for name in model.model_fields)
+                                           Simulation, LessonStep, CameraPose)
+                        for name in model.model_fields)
 """Every key a scene file can have, at any depth."""
 
 
@@ -460,9 +503,22 @@ def scene_json_schema() -> dict[str, Any]:
 
 
 def list_static_scenes(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
-    """The scene files shipped in ``static_scenes/``, sorted by name."""
+    """The scene files shipped in ``static_scenes/``, sorted by name (files whose name
+    starts with ``_`` are not scenes: ``_order.toml`` lists their lesson order)."""
     return sorted(p for p in directory.glob("*") if p.suffix in (".toml", ".json")
-                  and not p.name.endswith(".schema.json"))
+                  and not p.name.endswith(".schema.json") and not p.name.startswith("_"))
+
+
+def scenes_in_lesson_order(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
+    """The shipped scenes in the order ``_order.toml`` gives (``order = [stem, ...]``),
+    then any others by name: the order a teacher goes through them."""
+    scenes = list_static_scenes(directory)
+    order_file = directory / "_order.toml"
+    order: list[str] = []
+    if order_file.is_file():
+        order = [str(x) for x in tomllib.loads(order_file.read_text("utf-8")).get("order", [])]
+    rank = {stem: i for i, stem in enumerate(order)}
+    return sorted(scenes, key=lambda p: (rank.get(p.stem, len(rank)), p.stem))
 
 
 def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Scene:

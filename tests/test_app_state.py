@@ -11,7 +11,7 @@ import pytest
 
 from app.sandbox.gui import _set_field, _set_section
 from app.sandbox.interaction import move_target, target_position, targets
-from app.sandbox.loop import overview_pose
+from app.sandbox.camera import interest_box, overview_pose, top_pose
 from app.sandbox.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
 
@@ -106,17 +106,29 @@ def _project(position: tuple[float, ...], look_at: tuple[float, ...], fov: float
 @pytest.mark.parametrize("aspect", [0.8, 1.0, 1.6, 2.4])
 @pytest.mark.parametrize("key", ["fig4_holonomic_go_round", "fig6_car_follows_human",
                                  "rankine_oval"])
-def test_overview_frames_the_whole_scene(key: str, aspect: float) -> None:
+def test_overview_frames_what_matters(key: str, aspect: float) -> None:
+    """The obstacles, goal, robot and its sensor circle, human and its path (the interest
+    box) fill the view; in the car scene that is a part of the 160 m bounds."""
     scene = resolve_scene(key)
     fov = math.radians(75.0)
     position, look_at = overview_pose(scene, fov, aspect)
-    (x0, y0), (x1, y1) = scene.bounds
+    (x0, y0), (x1, y1) = interest_box(scene)
     box = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1)
                     for z in (0.0, 0.25 * scene.extent)])
     uv = _project(position, look_at, fov, aspect, box)
     assert np.abs(uv).max() <= 0.98  # all of it on screen
     # and not lost in the middle: it spans most of the limiting side
-    assert max(np.ptp(uv[:, 0]), np.ptp(uv[:, 1])) / 2 > 0.7
+    assert max(np.ptp(uv[:, 0]), np.ptp(uv[:, 1])) / 2 > 0.75
+
+
+def test_top_view_looks_down_with_y_up_the_screen() -> None:
+    scene = resolve_scene("fig4_holonomic_go_round")
+    position, look_at = top_pose(scene, math.radians(75.0), 1.6)
+    down = np.asarray(look_at) - np.asarray(position)
+    assert down[2] / np.linalg.norm(down) < -0.999  # straight down (but for a hair)
+    uv = _project(position, look_at, math.radians(75.0), 1.6,
+                  np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]]))
+    assert uv[0, 1] > uv[1, 1] and uv[2, 0] > uv[0, 0]  # +y is up, +x is right
 
 
 def test_targets_cover_every_draggable() -> None:

@@ -128,6 +128,8 @@ class FieldFrame:
     """(M, 2, 3) streamline segments lifted onto the surface, display units."""
     line_colors: NDArray[np.uint8]
     """(M, 2, 3) RGB at both ends (black-red-yellow-white, slow to fast)."""
+    line_speeds: tuple[float, float] | None
+    """The speeds (units/s) the streamlines' colour ramp runs between, or None."""
     critical: list[CriticalPoint]
     rest_annuli: list[RestAnnulus]
     arrow_points: NDArray[np.float32]
@@ -185,17 +187,19 @@ def compute_frame(req: FieldRequest) -> FieldFrame:
                          height_scale=req.height_scale, sample=g)
     pts = np.zeros((0, 2, 3), np.float32)
     rgb = np.zeros((0, 2, 3), np.uint8)
+    speeds: tuple[float, float] | None = None
     if req.density > 0:
         goal_r = 0.0 if scene.goal is None or scene.human is not None else scene.goal.radius
         seg, sp = streamline_segments(line_field, scene.bounds, req.density, sample=g,
                                       goal_radius=goal_r)
         if len(seg):
-            pts, rgb = _lift_lines(mesh.height, seg, sp, scene.extent)
+            pts, rgb, speeds = _lift_lines(mesh.height, seg, sp, scene.extent)
     probe = FieldProbe(f, sensed)
     arrows, arrow_rgb = (_arrows(probe, mesh.height, scene) if req.arrows
                          else (np.zeros((0, 2, 3), np.float32), np.zeros((0, 3), np.uint8)))
     return FieldFrame(field=f, probe=probe, height=mesh.height, surface_glb=surface_glb(mesh),
-                      nx=nx, ny=ny, line_points=pts, line_colors=rgb, critical=crit,
+                      nx=nx, ny=ny, line_points=pts, line_colors=rgb, line_speeds=speeds,
+                      critical=crit,
                       rest_annuli=rings, arrow_points=arrows, arrow_colors=arrow_rgb,
                       compute_ms=1e3 * (time.perf_counter() - t0), critical_done=req.critical)
 
@@ -218,13 +222,15 @@ def _arrows(probe: FieldProbe, hm: HeightMap, scene: Scene
 
 
 def _lift_lines(hm: HeightMap, seg: NDArray[np.float32], sp: NDArray[np.float32],
-                extent: float) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
-    """Segments on the surface (a hair above it) and coloured by log speed."""
+                extent: float
+                ) -> tuple[NDArray[np.float32], NDArray[np.uint8], tuple[float, float]]:
+    """Segments on the surface (a hair above it), coloured by log speed between its 5th
+    and 95th percentiles; also those two speeds (for the key), units/s."""
     z = hm.z_at(seg) + np.float32(0.004 * extent)
     pts = np.concatenate([seg, z[..., None].astype(np.float32)], axis=-1)
     ls = np.log10(np.maximum(sp, 1e-9))
     lo, hi = np.percentile(ls, (5, 95))
-    return pts, hot_colours((ls - lo) / max(hi - lo, 1e-9))
+    return pts, hot_colours((ls - lo) / max(hi - lo, 1e-9)), (10.0 ** lo, 10.0 ** hi)
 
 
 def _serve_requests(conn: Connection) -> None:

@@ -9,18 +9,19 @@ human, robot start; ``/robot`` the simulated robot, trail and sensor circle.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import viser
 from numpy.typing import NDArray
 
 from app.sandbox.analysis import CriticalPoint, RestAnnulus
+from app.sandbox.labels import Placement
 from app.sandbox.simulation import Pose
 from app.sandbox.surface import HeightMap, SurfaceMesh, surface_glb
 from qhcore import robots as rb
-from qhcore.field import CompiledField
 from qhcore.scene import Robot, Scene
 
 KIND_RGB: dict[str, tuple[int, int, int]] = {
@@ -124,16 +125,27 @@ def marker_rgb(c: CriticalPoint) -> tuple[int, int, int]:
 
 
 def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[CriticalPoint],
-                  hm: HeightMap, extent: float) -> None:
+                  hm: HeightMap, extent: float, font: float = 1.0,
+                  placements: Sequence[Placement] | None = None,
+                  lift: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None
+                  ) -> None:
     """A marker (coloured by kind, grey inside a body) and a label (kind and coordinates)
-    per critical point outside the bodies."""
+    per critical point outside the bodies. ``font`` is the labels' screen scale,
+    ``placements`` their anchors and visibility (:func:`app.sandbox.labels.declutter`);
+    ``lift`` gives the lowest height each marker may sit at (above the bodies' drawn
+    tops, so a point on a body's edge is not hidden under it)."""
     xy = np.array([c.position for c in points], dtype=np.float64).reshape(-1, 2)
     z = hm.z_at(xy) + 0.01 * extent
-    key = (tuple((c.kind, c.inside_obstacle, c.trap) for c in points), extent)
+    if lift is not None and len(xy):
+        z = np.maximum(z, lift(xy))
+    anchors = tuple(p.anchor for p in placements) if placements is not None else None
+    key = (tuple((c.kind, c.inside_obstacle, c.trap) for c in points), extent, round(font, 2),
+           anchors)
     if nodes.frame is not None and key == nodes.key:
         for i, (c, zi) in enumerate(zip(points, z, strict=True)):
             nodes.markers[i].position = (c.position[0], c.position[1], float(zi))
             nodes.labels[i].text = _critical_text(i, c)
+            nodes.labels[i].visible = _label_visible(c, placements, i)
         return
     nodes.key = key
     _drop(nodes.frame)  # else markers of a longer previous list stay on screen
@@ -144,12 +156,29 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
         nodes.markers.append(api.add_icosphere(
             f"/critical/p{i}", radius=0.012 * extent, color=colour,
             position=(c.position[0], c.position[1], float(zi)), subdivisions=2))
+        anchor = placements[i].anchor if placements is not None else "bottom-center"
         nodes.labels.append(api.add_label(
-            f"/critical/p{i}/label", _critical_text(i, c), position=(0.0, 0.0, 0.03 * extent),
-            font_screen_scale=0.7, anchor="bottom-center",
-            # Stagnation points inside a body are listed in the panel but not labelled:
-            # the robot never gets there, and in block scenes their labels bury the rest.
-            visible=not c.inside_obstacle))
+            f"/critical/p{i}/label", _critical_text(i, c), position=(0.0, 0.0, 0.0),
+            font_screen_scale=font, anchor=anchor,  # type: ignore[arg-type]
+            visible=_label_visible(c, placements, i)))
+
+
+def _label_visible(c: CriticalPoint, placements: Sequence[Placement] | None, i: int) -> bool:
+    # Stagnation points inside a body are listed in the panel but not labelled: the robot
+    # never gets there, and in block scenes their labels bury the rest.
+    if c.inside_obstacle:
+        return False
+    return placements is None or placements[i].visible
+
+
+def label_texts(points: Sequence[CriticalPoint]) -> list[str]:
+    return [_critical_text(i, c) for i, c in enumerate(points)]
+
+
+def label_priority(points: Sequence[CriticalPoint]) -> list[int]:
+    """Which labels win a contested spot: traps, then saddles, then the others."""
+    return [0 if c.trap else 1 if c.kind == "saddle" else 3 if c.inside_obstacle else 2
+            for c in points]
 
 
 def critical_markdown(points: list[CriticalPoint], rings: Sequence[RestAnnulus] = (),
@@ -230,8 +259,7 @@ class ObjectNodes:
     frame: viser.FrameHandle | None = None
 
 
-def _object_positions(scene: Scene, fld: CompiledField, hm: HeightMap
-                      ) -> dict[str, tuple[float, float, float]]:
+def _object_positions(scene: Scene, hm: HeightMap) -> dict[str, tuple[float, float, float]]:
     """Where each object node sits (x, y on the plane, z on the surface), units."""
     ext = scene.extent
     top = float(hm.z(np.array([hm.hi], dtype=np.float32))[0])
@@ -247,8 +275,8 @@ def _object_positions(scene: Scene, fld: CompiledField, hm: HeightMap
     return out
 
 
-def _objects_key(scene: Scene, style: str, selected: int | None) -> tuple[object, ...]:
-    return (style, selected, tuple((o.shape, o.radius) for o in scene.obstacles),
+def _objects_key(scene: Scene, style: str, target: str | None) -> tuple[object, ...]:
+    return (style, target, tuple((o.shape, o.radius) for o in scene.obstacles),
             None if scene.goal is None else scene.goal.radius,
             None if scene.human is None else (scene.human.follow_distance,
                                               scene.human.safety_distance,
@@ -256,13 +284,25 @@ def _objects_key(scene: Scene, style: str, selected: int | None) -> tuple[object
             scene.robot is None, scene.extent)
 
 
-def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: CompiledField,
-                 hm: HeightMap, style: str, selected: int | None) -> None:
+SELECTED_RGB = (230, 130, 0)
+"""The selected object is drawn orange."""
+
+
+def body_top(scene: Scene, hm: HeightMap) -> float:
+    """Height of the drawn bodies' tops (they sit above the whole surface), display units."""
+    top = float(hm.z(np.array([hm.hi], dtype=np.float32))[0])
+    return top + 0.045 * scene.extent
+
+
+def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, hm: HeightMap,
+                 style: str, target: str | None,
+                 on_pick: Callable[[str], None] | None = None) -> None:
     """Obstacles (black squares as in the paper, or cylinders), goal with its arrival
-    circle, human with its path and follow/safety circles, robot start."""
+    circle, human with its path and follow/safety circles, robot start. The selected
+    object (``target``) is orange; clicking an object calls ``on_pick(target)``."""
     ext = scene.extent
-    pos = _object_positions(scene, fld, hm)
-    key = _objects_key(scene, style, selected)
+    pos = _object_positions(scene, hm)
+    key = _objects_key(scene, style, target)
     if key == nodes.key and all(name in nodes.handles for name in pos):
         for name, p in pos.items():  # only positions changed: move the nodes
             nodes.handles[name].position = p
@@ -271,22 +311,30 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: Com
     _drop(nodes.frame)  # a removed obstacle, or the human of the previous scene
     nodes.frame = api.add_frame("/objects", show_axes=False)
     h: dict[str, viser.SceneNodeHandle] = {}
+
+    def pickable(handle: Any, name: str) -> None:  # the handles that take clicks
+        if on_pick is not None:
+            handle.on_click(lambda _event: on_pick(name))
+
     for i, ob in enumerate(scene.obstacles):
         name = f"/objects/obstacle_{i}"
         r = max(ob.radius, 0.005 * ext)
-        colour = (200, 120, 0) if i == selected else (15, 15, 15)
+        colour = SELECTED_RGB if target == f"obstacle:{i}" else (15, 15, 15)
         if style == "cylinder" or ob.shape == "circle":
             h[name] = api.add_cylinder(name, radius=r, height=0.03 * ext, color=colour,
                                        position=pos[name])
         else:
             h[name] = api.add_box(name, color=colour, dimensions=(2 * r, 2 * r, 0.03 * ext),
                                   position=pos[name])
+        pickable(h[name], f"obstacle:{i}")
     if scene.goal is not None:
         v, f = _octahedron(0.025 * ext, 0.035 * ext)
         h["/objects/goal"] = api.add_frame("/objects/goal", show_axes=False,
                                            position=pos["/objects/goal"])
-        api.add_mesh_simple("/objects/goal/diamond", v, f, color=(255, 215, 0),
-                            flat_shading=True, position=(0.0, 0.0, 0.035 * ext))
+        diamond = api.add_mesh_simple(
+            "/objects/goal/diamond", v, f, flat_shading=True, position=(0.0, 0.0, 0.035 * ext),
+            color=SELECTED_RGB if target == "goal" else (255, 215, 0))
+        pickable(diamond, "goal")
         api.add_line_segments("/objects/goal/circle",
                               _circle(0.0, 0.0, scene.goal.radius, 0.005 * ext),
                               (255, 215, 0), thickness=2.0, thickness_units="screen")
@@ -295,8 +343,10 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: Com
         h["/objects/human"] = api.add_frame("/objects/human", show_axes=False,
                                             position=pos["/objects/human"])
         body_r = max(getattr(hum, "radius", 0.0) or 0.0, 0.006 * ext)
-        api.add_cylinder("/objects/human/body", radius=body_r, height=0.025 * ext,
-                         color=(30, 200, 80), position=(0.0, 0.0, 0.0125 * ext))
+        body = api.add_cylinder("/objects/human/body", radius=body_r, height=0.025 * ext,
+                                color=SELECTED_RGB if target == "human" else (30, 200, 80),
+                                position=(0.0, 0.0, 0.0125 * ext))
+        pickable(body, "human")
         api.add_line_segments("/objects/human/follow", _circle(
             0.0, 0.0, hum.follow_distance, 0.004 * ext), (30, 200, 80),
             thickness=1.0, thickness_units="screen")
@@ -311,8 +361,9 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, fld: Com
                                   (30, 200, 80), thickness=2.0, thickness_units="screen")
     if scene.robot is not None:
         h["/objects/robot_start"] = api.add_icosphere(
-            "/objects/robot_start", radius=0.01 * ext, color=(120, 120, 255),
-            position=pos["/objects/robot_start"], opacity=0.6)
+            "/objects/robot_start", radius=0.012 * ext, position=pos["/objects/robot_start"],
+            color=SELECTED_RGB if target == "robot" else (120, 120, 255), opacity=0.7)
+        pickable(h["/objects/robot_start"], "robot")
     nodes.handles = h
 
 
@@ -376,7 +427,8 @@ def build_robot(api: viser.SceneApi, nodes: RobotNodes, robot: Robot | None,
 def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
                robot: Robot | None, trail: NDArray[np.float64], trail_z: NDArray[np.float32],
                human: tuple[float, float] | None, human_z: float, extent: float,
-               human_node: viser.SceneNodeHandle | None = None) -> None:
+               human_node: viser.SceneNodeHandle | None = None,
+               presentation: bool = False) -> None:
     """Move the robot, turn its front wheels by phi, redraw trail and sensor circle."""
     if robot is None or nodes.frame is None:
         return
@@ -391,7 +443,7 @@ def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
         p = np.c_[trail, trail_z].astype(np.float32)
         nodes.trail = api.add_line_segments(
             "/robot_trail", np.stack([p[:-1], p[1:]], 1), (60, 90, 255),
-            thickness=2.5, thickness_units="screen")
+            thickness=4.0 if presentation else 2.5, thickness_units="screen")
     if robot.sensor_range is not None:
         rng = robot.sensor_range
         circ = _circle(pose.x, pose.y, rng, z + 0.003 * extent, 96)
@@ -402,6 +454,6 @@ def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
             np.full(12, c[2])]], 1).astype(np.float32)
         nodes.sensor = api.add_line_segments(
             "/robot_sensor", np.concatenate([circ, rad]), (120, 140, 255),
-            thickness=1.0, thickness_units="screen")
+            thickness=2.0 if presentation else 1.0, thickness_units="screen")
     if human is not None and human_node is not None:
         human_node.position = (human[0], human[1], human_z)

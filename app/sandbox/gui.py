@@ -16,14 +16,17 @@ import numpy as np
 import viser
 import viser.uplot
 
+from app.sandbox.interaction import move_target, target_position
 from app.sandbox.safe_text import plain_text, untrusted_markdown
 from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
+    LessonStep,
     Scene,
     SceneError,
-    list_static_scenes,
+    load_scene,
     parse_scene_text,
     resolve_scene,
+    scenes_in_lesson_order,
 )
 
 MAX_UPLOAD_BYTES = 1 << 20
@@ -49,14 +52,42 @@ class PlotHandles:
 class GuiHandles:
     """Every input and output of the panel, typed (viser's examples style)."""
 
+    # the demo bar, above the tabs: visible from every tab
+    sim_buttons: viser.GuiButtonGroupHandle
+    """Play, Pause, Step (a stride of :data:`STEP_S` s), Reset."""
+    k_t: viser.GuiSliderHandle[float]
+    banner: viser.GuiMarkdownHandle
+    """Simulated time and what happened (the outcome)."""
+    camera_buttons: viser.GuiButtonGroupHandle
+    """Overview, Top view."""
+    presentation: viser.GuiCheckboxHandle
+    tracers: viser.GuiCheckboxHandle
+    probe: viser.GuiMarkdownHandle
+    """Phi, v and |v| where the surface was last clicked."""
+    # the lesson box (shown when a lesson is open)
+    lesson_folder: viser.GuiFolderHandle
+    lesson_text: viser.GuiMarkdownHandle
+    lesson_nav: viser.GuiButtonGroupHandle
+    """Back, Next."""
     # scene
     scene_select: viser.GuiDropdownHandle[str]
     description: viser.GuiMarkdownHandle
     upload: viser.GuiUploadButtonHandle
     download: viser.GuiButtonHandle
     message: viser.GuiMarkdownHandle
+    # objects
+    target_select: viser.GuiDropdownHandle[str]
+    """Every draggable object; the selected one has the gizmo."""
+    position: viser.GuiVector2Handle
+    """The selected object's position, typed."""
+    obstacle_select: viser.GuiDropdownHandle[str]
+    ob_q: viser.GuiNumberHandle[float]
+    ob_circulation: viser.GuiNumberHandle[float]
+    ob_radius: viser.GuiNumberHandle[float]
+    ob_shape: viser.GuiDropdownHandle[str]
+    ob_add: viser.GuiButtonHandle
+    ob_remove: viser.GuiButtonHandle
     # field
-    k_t: viser.GuiSliderHandle[float]
     k_g: viser.GuiSliderHandle[float]
     k: viser.GuiSliderHandle[float]
     uniform_speed: viser.GuiSliderHandle[float]
@@ -69,19 +100,10 @@ class GuiHandles:
     density: viser.GuiSliderHandle[int]
     show_arrows: viser.GuiCheckboxHandle
     obstacle_style: viser.GuiDropdownHandle[str]
-    # obstacles
-    obstacle_select: viser.GuiDropdownHandle[str]
-    ob_q: viser.GuiNumberHandle[float]
-    ob_circulation: viser.GuiNumberHandle[float]
-    ob_radius: viser.GuiNumberHandle[float]
-    ob_shape: viser.GuiDropdownHandle[str]
-    ob_add: viser.GuiButtonHandle
-    ob_remove: viser.GuiButtonHandle
     # critical points
     critical_list: viser.GuiMarkdownHandle
     critical_select: viser.GuiDropdownHandle[str]
     inspect: viser.GuiButtonHandle
-    overview: viser.GuiButtonHandle
     # robot and human
     max_speed: viser.GuiSliderHandle[float]
     sensor_range: viser.GuiSliderHandle[float]
@@ -89,20 +111,30 @@ class GuiHandles:
     human_speed: viser.GuiSliderHandle[float]
     follow_distance: viser.GuiSliderHandle[float]
     safety_distance: viser.GuiSliderHandle[float]
-    # simulation
-    play: viser.GuiButtonHandle
-    pause: viser.GuiButtonHandle
-    step: viser.GuiButtonHandle
-    reset: viser.GuiButtonHandle
     time_scale: viser.GuiSliderHandle[float]
-    banner: viser.GuiMarkdownHandle
     sim_status: viser.GuiMarkdownHandle
     plots: PlotHandles
 
 
+STEP_S = 0.5
+"""Simulated seconds one press of Step advances (one fixed step was 3 mm: invisible)."""
+NO_SELECTION = "-"
+
+
 def scene_options() -> dict[str, Path]:
-    """Static scene stem -> path."""
-    return {p.stem: p for p in list_static_scenes()}
+    """Static scene stem -> path, in lesson order."""
+    return {p.stem: p for p in scenes_in_lesson_order()}
+
+
+def scene_titles() -> dict[str, str]:
+    """Dropdown entry (the scene's title) -> static scene stem, in lesson order."""
+    out: dict[str, str] = {}
+    for stem, path in scene_options().items():
+        try:
+            out[load_scene(path).name] = stem
+        except SceneError:
+            out[stem] = stem
+    return out
 
 
 def _empty_plot(gui: viser.GuiApi, title: str, label: str, colour: str) -> viser.GuiUplotHandle:
@@ -112,26 +144,48 @@ def _empty_plot(gui: viser.GuiApi, title: str, label: str, colour: str) -> viser
         series=(viser.uplot.Series(label="t, s"),
                 viser.uplot.Series(label=label, stroke=colour, width=2)),
         title=title, aspect=2.0,
-        scales={"x": viser.uplot.Scale(time=False, auto=True)},
+        scales={"x": viser.uplot.Scale(time=False, auto=False, range=(0.0, 1.0)),
+                "y": viser.uplot.Scale(auto=True)},
+        axes=(viser.uplot.Axis(label="t, s"), viser.uplot.Axis(label=label, size=64)),
     )
 
 
 def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
     """Create the panel for a scene (values are synced later by :func:`sync_gui`)."""
-    options = scene_options()
-    keys = list(options)
-    if scene_key not in keys:
-        keys.insert(0, scene_key)
+    titles = scene_titles()
+    entries = list(titles)
+    current = next((t for t, stem in titles.items() if stem == scene_key), scene_key)
+    if current not in entries:
+        entries.insert(0, current)
+    # The demo bar: what a teacher needs during a demonstration, whichever tab is open.
+    sim_buttons = gui.add_button_group("Robot", ("Play", "Pause", "Step", "Reset"))
+    k_t = gui.add_slider("k_t (vortex)", -5.0, 5.0, 0.01, 0.0)
+    banner = gui.add_markdown("")
+    camera_buttons = gui.add_button_group("Camera", ("Overview", "Top view"))
+    presentation = gui.add_checkbox("Presentation", False,
+                                    hint="Bigger labels and lines for a projector; no gizmos")
+    tracers = gui.add_checkbox("Tracer particles", False,
+                               hint="Particles flowing with the field shown")
+    probe = gui.add_markdown("_Click the surface to probe Phi and v there._")
+    with gui.add_folder("Lesson", visible=False) as lesson_folder:
+        lesson_text = gui.add_markdown("")
+        lesson_nav = gui.add_button_group("Step", ("Back", "Next"))
     tabs = gui.add_tab_group()
     with tabs.add_tab("Scene", viser.Icon.MAP):
-        scene_select = gui.add_dropdown("Scene", tuple(keys), initial_value=scene_key)
+        scene_select = gui.add_dropdown("Scene", tuple(entries), initial_value=current)
         description = gui.add_markdown("")
         upload = gui.add_upload_button("Upload scene (.toml/.json)", icon=viser.Icon.UPLOAD,
                                        mime_type="*/*")
         download = gui.add_button("Download scene (.json)", icon=viser.Icon.DOWNLOAD)
         message = gui.add_markdown("")
-        with gui.add_folder("Obstacles"):
-            obstacle_select = gui.add_dropdown("Selected", ("-",), initial_value="-")
+    with tabs.add_tab("Objects", viser.Icon.CUBE):
+        target_select = gui.add_dropdown("Selected", (NO_SELECTION,),
+                                         initial_value=NO_SELECTION,
+                                         hint="Or click an object in the view")
+        position = gui.add_vector2("Position (x, y)", (0.0, 0.0), step=0.01)
+        with gui.add_folder("Obstacle"):
+            obstacle_select = gui.add_dropdown("Obstacle", (NO_SELECTION,),
+                                               initial_value=NO_SELECTION)
             ob_q = gui.add_number("q (source)", 0.2, min=-100.0, max=100.0, step=0.01)
             ob_circulation = gui.add_number("circulation c", 1.0, min=-100.0, max=100.0,
                                             step=0.1)
@@ -140,7 +194,6 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
             ob_add = gui.add_button("Add obstacle", icon=viser.Icon.PLUS)
             ob_remove = gui.add_button("Remove selected", icon=viser.Icon.TRASH)
     with tabs.add_tab("Field", viser.Icon.WAVE_SINE):
-        k_t = gui.add_slider("k_t (vortex)", -5.0, 5.0, 0.01, 0.0)
         k_g = gui.add_slider("k_g (goal)", 0.01, 10.0, 0.01, 1.0)
         k = gui.add_slider("k (goal shape)", 0.1, 50.0, 0.1, 1.0)
         uniform_speed = gui.add_slider("U (uniform)", 0.0, 5.0, 0.01, 0.0)
@@ -159,14 +212,8 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
             critical_list = gui.add_markdown("")
             critical_select = gui.add_dropdown("Point", ("-",), initial_value="-")
             inspect = gui.add_button("Inspect (fly + close-up)", icon=viser.Icon.ZOOM_IN)
-            overview = gui.add_button("Back to overview", icon=viser.Icon.ZOOM_OUT)
     with tabs.add_tab("Robot", viser.Icon.ROBOT):
-        play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
-        pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
-        step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT)
-        reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
         time_scale = gui.add_slider("Time scale", 0.1, 10.0, 0.1, 1.0)
-        banner = gui.add_markdown("")
         sim_status = gui.add_markdown("")
         max_speed = gui.add_slider("Robot max speed", 0.01, 10.0, 0.01, 1.0)
         sensor_range = gui.add_slider("Sensor range", 0.01, 10.0, 0.01, 1.0)
@@ -177,26 +224,28 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
         human_speed = gui.add_slider("Human speed", 0.0, 5.0, 0.01, 1.0)
         follow_distance = gui.add_slider("Follow distance", 0.02, 10.0, 0.01, 2.0)
         safety_distance = gui.add_slider("Safety distance", 0.01, 10.0, 0.01, 1.0)
-        with gui.add_folder("Plots", expand_by_default=True):
+        with gui.add_folder("Plots (the whole run)", expand_by_default=True):
             plots = PlotHandles(
                 speed=_empty_plot(gui, "speed", "|v|, units/s", "#1f77b4"),
                 steer=_empty_plot(gui, "steering angle", "phi, deg", "#d62728"),
                 distance=_empty_plot(gui, "distance to human", "d, units", "#2ca02c"),
             )
     return GuiHandles(
+        sim_buttons=sim_buttons, k_t=k_t, banner=banner, camera_buttons=camera_buttons,
+        presentation=presentation, tracers=tracers, probe=probe,
+        lesson_folder=lesson_folder, lesson_text=lesson_text, lesson_nav=lesson_nav,
         scene_select=scene_select, description=description, upload=upload,
-        download=download, message=message, k_t=k_t, k_g=k_g, k=k,
-        uniform_speed=uniform_speed, uniform_angle_deg=uniform_angle_deg, surface=surface,
-        height_scale=height_scale, legend=legend, show_streamlines=show_streamlines,
-        density=density, show_arrows=show_arrows, obstacle_style=obstacle_style,
+        download=download, message=message, target_select=target_select, position=position,
         obstacle_select=obstacle_select, ob_q=ob_q, ob_circulation=ob_circulation,
         ob_radius=ob_radius, ob_shape=ob_shape, ob_add=ob_add, ob_remove=ob_remove,
-        critical_list=critical_list, critical_select=critical_select, inspect=inspect,
-        overview=overview, max_speed=max_speed, sensor_range=sensor_range,
-        sensor_noise=sensor_noise,
-        human_speed=human_speed, follow_distance=follow_distance,
-        safety_distance=safety_distance, play=play, pause=pause, step=step, reset=reset,
-        time_scale=time_scale, banner=banner, sim_status=sim_status, plots=plots,
+        k_g=k_g, k=k, uniform_speed=uniform_speed, uniform_angle_deg=uniform_angle_deg,
+        surface=surface, height_scale=height_scale, legend=legend,
+        show_streamlines=show_streamlines, density=density, show_arrows=show_arrows,
+        obstacle_style=obstacle_style, critical_list=critical_list,
+        critical_select=critical_select, inspect=inspect, max_speed=max_speed,
+        sensor_range=sensor_range, sensor_noise=sensor_noise, human_speed=human_speed,
+        follow_distance=follow_distance, safety_distance=safety_distance,
+        time_scale=time_scale, sim_status=sim_status, plots=plots,
     )
 
 
@@ -392,15 +441,16 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         if v in uploaded:
             state.load_scene(uploaded[v], v)
             return
-        if v not in scene_options():  # only shipped scenes: never a path from a client
+        stem = scene_titles().get(v)
+        if stem is None:  # only shipped scenes by their titles: never a path from a client
             state.set_message(f"No shipped scene is called {v[:80]!r}.")
             return
         try:
-            scene = resolve_scene(v)
+            scene = resolve_scene(stem)
         except SceneError as err:
             state.set_message(str(err))
             return
-        state.load_scene(scene, v)
+        state.load_scene(scene, stem)
     h.scene_select.on_update(user(lambda v: on_scene(v)))
 
     @h.upload.on_upload
@@ -440,15 +490,89 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
         v = h.critical_select.value
         state.inspect(None if v == "-" else int(v.split(":")[0]))
 
-    @h.overview.on_click
-    def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
-        state.inspect(None)
+    def on_sim(event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
+        if event.client is None:
+            return
+        action = event.target.value
+        if action == "Play":
+            state.control_sim(playing=True)
+        elif action == "Pause":
+            state.control_sim(playing=False)
+        elif action == "Step":
+            state.control_sim(step=True)
+        elif action == "Reset":
+            state.control_sim(reset=True)
+    h.sim_buttons.on_click(on_sim)
 
-    h.play.on_click(lambda _: state.control_sim(playing=True))
-    h.pause.on_click(lambda _: state.control_sim(playing=False))
-    h.step.on_click(lambda _: state.control_sim(step=True))
-    h.reset.on_click(lambda _: state.control_sim(reset=True))
+    def on_camera(event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
+        if event.client is None:
+            return
+        if event.target.value in ("Overview", "Top view"):
+            state.request_camera("overview" if event.target.value == "Overview" else "top")
+    h.camera_buttons.on_click(on_camera)
+
+    def on_lesson(event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
+        if event.client is None:
+            return
+        if event.target.value in ("Back", "Next"):
+            state.lesson_go(-1 if event.target.value == "Back" else 1)
+    h.lesson_nav.on_click(on_lesson)
+
+    h.presentation.on_update(user(lambda v: state.set_view(presentation=bool(v))))
+    h.tracers.on_update(user(lambda v: state.set_view(tracers=bool(v))))
     h.time_scale.on_update(user(lambda v: state.control_sim(time_scale=float(v))))
+
+    def on_target(v: str) -> None:
+        state.select_target(None if v == NO_SELECTION else target_of_entry(v))
+    h.target_select.on_update(user(on_target))
+
+    def on_position(v: Any) -> None:
+        target = state.target
+        if target is None:
+            state.set_message("Select an object first (click it in the view or pick it "
+                              "in the list).")
+            return
+        try:
+            x, y = (float(c) for c in v)
+        except (TypeError, ValueError):
+            state.set_message("Position: type two numbers, x and y.")
+            state.mark("gui")
+            return
+        if not (math.isfinite(x) and math.isfinite(y)):
+            state.set_message("Position: x and y must be finite numbers.")
+            state.mark("gui")
+            return
+        if not state.edit_scene(lambda s: move_target(s, target, (x, y)), "gizmos"):
+            state.mark("gui")  # refused: the box shows where the object still is
+    h.position.on_update(user(on_position))
+
+
+def target_entries(scene: Scene) -> dict[str, str]:
+    """Entries of the *Selected* list -> target names, in the order they are drawn.
+
+    >>> from qhcore.scene import resolve_scene
+    >>> for entry in target_entries(resolve_scene("fig4_holonomic_go_round")):
+    ...     print(entry)
+    obstacle 0 (-0.10, 0.00)
+    obstacle 1 (0.10, 0.00)
+    goal (0.00, 1.00)
+    robot start (0.00, -1.50)
+    """
+    out = {f"obstacle {i} ({o.position[0]:.2f}, {o.position[1]:.2f})": f"obstacle:{i}"
+           for i, o in enumerate(scene.obstacles)}
+    for name, label in (("goal", "goal"), ("human", "human"), ("robot", "robot start")):
+        part = getattr(scene, name)
+        if part is not None:
+            out[f"{label} ({part.position[0]:.2f}, {part.position[1]:.2f})"] = name
+    return out
+
+
+def target_of_entry(entry: str) -> str | None:
+    """The target name of a *Selected* entry (``"obstacle 1 (...)"`` -> ``"obstacle:1"``)."""
+    head = entry.split(" (")[0]
+    if head.startswith("obstacle "):
+        return f"obstacle:{head.split()[1]}"
+    return {"goal": "goal", "human": "human", "robot start": "robot"}.get(head)
 
 
 def _put(handle: Any, value: object) -> None:
@@ -461,14 +585,22 @@ def _set_slider(handle: viser.GuiSliderHandle[float], value: float, hi: float) -
     _put(handle, min(max(value, float(handle.min)), float(handle.max)))
 
 
+DEFAULTS = {"k_g": 1.0, "k": 1.0, "max_speed": 1.0, "sensor_range": 1.0, "sensor_noise": 0.0,
+            "human_speed": 1.0, "follow_distance": 2.0, "safety_distance": 1.0}
+"""What a greyed-out control shows (its part is missing from the scene): the scene file's
+default, never the previous scene's value."""
+
+
 def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
     """Write the scene's values into the panel (the loop calls this after a load)."""
     if scene_key:
-        if scene_key not in h.scene_select.options:
+        titles = scene_titles()
+        entry = next((t for t, stem in titles.items() if stem == scene_key), scene_key)
+        if entry not in h.scene_select.options:
             # an uploaded scene: listed first, in place of an earlier upload
             static = [o for o in h.scene_select.options if not o.startswith(UPLOAD_PREFIX)]
-            h.scene_select.options = (scene_key, *static)
-        _put(h.scene_select, scene_key)
+            h.scene_select.options = (entry, *static)
+        _put(h.scene_select, entry)
     h.description.content = (f"### {plain_text(scene.name)}\n\n"
                              f"{untrusted_markdown(scene.description.strip())}")
     ext = scene.extent
@@ -476,14 +608,19 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
     _set_slider(h.uniform_speed, scene.field.uniform_speed, 5.0)
     angle = float(scene.field.uniform_angle_deg)
     _put(h.uniform_angle_deg, (angle + 180.0) % 360.0 - 180.0)
-    h.k_g.disabled = h.k.disabled = scene.goal is None
-    if scene.goal is not None:
-        _set_slider(h.k_g, scene.goal.k_g, 10.0)
-        _set_slider(h.k, scene.goal.k, 50.0)
+    goal = scene.goal if scene.human is None else None  # in human runs the human is the goal
+    h.k_g.disabled = h.k.disabled = goal is None
+    _set_slider(h.k_g, DEFAULTS["k_g"] if goal is None else goal.k_g, 10.0)
+    _set_slider(h.k, DEFAULTS["k"] if goal is None else goal.k, 50.0)
     r = scene.robot
-    h.max_speed.disabled = h.sensor_range.disabled = h.sensor_noise.disabled = r is None
-    h.play.disabled = h.step.disabled = r is None
-    if r is not None:
+    for handle in (h.max_speed, h.sensor_range, h.sensor_noise):
+        handle.disabled = r is None
+    h.sim_buttons.visible = r is not None  # (button groups cannot be greyed out)
+    if r is None:
+        _put(h.max_speed, DEFAULTS["max_speed"])
+        _put(h.sensor_range, DEFAULTS["sensor_range"])
+        _put(h.sensor_noise, DEFAULTS["sensor_noise"])
+    else:
         _set_slider(h.max_speed, r.max_speed, max(10.0, 2 * r.max_speed))
         h.sensor_range.max = max(2.0 * ext, float(r.sensor_range or 0.0))
         h.sensor_range.step = round(ext / 1000.0, 4) or 0.001
@@ -494,13 +631,43 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
     hum = scene.human
     for handle in (h.human_speed, h.follow_distance, h.safety_distance):
         handle.disabled = hum is None
-    if hum is not None:
+    if hum is None:
+        _put(h.human_speed, DEFAULTS["human_speed"])
+        _put(h.follow_distance, DEFAULTS["follow_distance"])
+        _put(h.safety_distance, DEFAULTS["safety_distance"])
+    else:
         _set_slider(h.human_speed, hum.speed, 5.0)
         for handle, value in ((h.follow_distance, hum.follow_distance),
                               (h.safety_distance, hum.safety_distance)):
             handle.max = max(ext, 2 * value)
             handle.step = round(ext / 1000.0, 4) or 0.001
             _put(handle, value)
+    h.position.step = round(ext / 1000.0, 4) or 0.001
+
+
+def sync_lesson(h: GuiHandles, lesson: tuple[LessonStep, ...], step: int) -> None:
+    """The lesson box: shown while a lesson is open, with the current step's text."""
+    h.lesson_folder.visible = bool(lesson)
+    if not lesson:
+        return
+    i = min(max(step, 0), len(lesson) - 1)
+    st = lesson[i]
+    h.lesson_folder.label = f"Lesson: step {i + 1} of {len(lesson)}"
+    h.lesson_text.content = (f"**{plain_text(st.title)}**\n\n"
+                             f"{untrusted_markdown(st.text.strip())}")
+
+
+def sync_targets(h: GuiHandles, scene: Scene, target: str | None) -> None:
+    """The *Selected* list and the typed position of the selected object."""
+    entries = target_entries(scene)
+    opts = (NO_SELECTION, *entries)
+    if tuple(h.target_select.options) != opts:
+        h.target_select.options = opts
+    entry = next((e for e, t in entries.items() if t == target), NO_SELECTION)
+    _put(h.target_select, entry)
+    h.position.disabled = entry == NO_SELECTION
+    if target is not None and entry != NO_SELECTION:
+        _put(h.position, target_position(scene, target))
 
 
 def sync_view(h: GuiHandles, view: ViewParams, time_scale: float) -> None:

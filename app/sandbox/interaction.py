@@ -1,8 +1,10 @@
-"""Drags in the ground plane: a transform gizmo per obstacle, the goal, the human, the robot.
+"""Drags in the ground plane: a transform gizmo on the selected object (an obstacle, the
+goal, the human or the robot's start).
 
-Gizmos translate in x/y only (``active_axes=(True, True, False)``, no rotations). Their
-callbacks only turn the gizmo's position into a scene edit (latest wins in the state); the
-loop recomputes. The client sends at most 20 updates/s while dragging.
+An object is selected by a click on it in the view, in the *Selected* list, or by
+dragging it. Gizmos translate in x/y only (``active_axes=(True, True, False)``, no
+rotations). Their callbacks only turn the gizmo's position into a scene edit (latest wins
+in the state); the loop recomputes. The client sends at most 20 updates/s while dragging.
 """
 
 from __future__ import annotations
@@ -55,21 +57,23 @@ class Gizmos:
 
 
 def build_gizmos(api: viser.SceneApi, gizmos: Gizmos, scene: Scene, state: SandboxState,
-                 height: Callable[[tuple[float, float]], float]) -> None:
-    """Recreate one gizmo per draggable object at its position (on the surface)."""
+                 height: Callable[[tuple[float, float]], float], target: str | None,
+                 visible: bool = True) -> None:
+    """The gizmo of the selected object only (``target``; none in presentation mode or
+    with nothing selected): gizmos of every object crossed the saddle and the labels."""
     for h in gizmos.handles.values():
         h.remove()
     gizmos.handles.clear()
-    scale = 0.12 * scene.extent
-    for target in targets(scene):
-        x, y = target_position(scene, target)
-        handle = api.add_transform_controls(
-            f"/drag/{target.replace(':', '_')}", scale=scale,
-            active_axes=(True, True, False), disable_rotations=True, disable_axes=False,
-            depth_test=False, position=(x, y, height((x, y))),
-        )
-        _attach(handle, target, state)
-        gizmos.handles[target] = handle
+    if target is None or not visible or target not in targets(scene):
+        return
+    x, y = target_position(scene, target)
+    handle = api.add_transform_controls(
+        f"/drag/{target.replace(':', '_')}", scale=0.12 * scene.extent,
+        active_axes=(True, True, False), disable_rotations=True, disable_axes=False,
+        depth_test=False, position=(x, y, height((x, y))),
+    )
+    _attach(handle, target, state)
+    gizmos.handles[target] = handle
 
 
 def _attach(handle: viser.TransformControlsHandle, target: str, state: SandboxState) -> None:
@@ -79,7 +83,7 @@ def _attach(handle: viser.TransformControlsHandle, target: str, state: SandboxSt
         # latest pose, so every phase simply applies it (latest wins)
         x, y = float(event.target.position[0]), float(event.target.position[1])
         if event.phase == "start":
-            state.set_dragging(True)
+            state.set_dragging(True, target)  # dragging selects
         state.edit_scene(lambda s: move_target(s, target, (x, y)))
         if event.phase == "end":
             state.set_dragging(False)

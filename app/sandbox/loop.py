@@ -2,9 +2,10 @@
 
 Single-slot, latest-wins (like nerfview's render request): callbacks overwrite the scene
 and mark layers dirty; each pass of the loop takes one snapshot, so a burst of drag events
-costs one recompute. Everything is sent inside ``atomic()`` so the browser swaps surface,
-streamlines and markers together. While the simulation plays the loop also wakes at about
-30 Hz to advance it by wall-clock time times the time scale.
+costs one recompute. The field frame comes from the compute pool (a worker process)
+before drawing starts; everything is then sent inside ``atomic()`` so the browser swaps
+surface, streamlines and markers together. While the simulation plays, or tracer
+particles flow, the loop also wakes at about 30 Hz.
 """
 
 from __future__ import annotations
@@ -22,29 +23,45 @@ import viser
 
 from app.sandbox import draw
 from app.sandbox.analysis import CriticalPoint
+from app.sandbox.camera import Pose as CameraPoseT
+from app.sandbox.camera import fly, interest_box, overview_pose, set_reset_pose, top_pose
 from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest, HumanNow, PoolClosed
 from app.sandbox.gui import (
+    STEP_S,
     GuiHandles,
     legend_html,
     sync_gui,
+    sync_lesson,
     sync_obstacle_editor,
+    sync_targets,
     sync_view,
 )
+from app.sandbox.guides import AxisNodes, draw_axes, key_html
 from app.sandbox.interaction import Gizmos, build_gizmos, place_gizmos
+from app.sandbox.labels import CameraView, declutter, font_scale
 from app.sandbox.safe_text import plain_text
 from app.sandbox.simulation import Pose, SimRunner
 from app.sandbox.state import SandboxState, Snapshot
 from app.sandbox.surface import HeightMap, local_surface
+from app.sandbox.tracers import Tracers
 from qhcore import robots as rb
-from qhcore.field import inside_obstacles
-from qhcore.scene import Robot, Scene
+from qhcore.field import inside_obstacles, potential
+from qhcore.scene import CameraPose, Robot, Scene
 
 FRAME_S = 1.0 / 30.0
-"""Loop period while the simulation plays, s."""
+"""Loop period while the simulation plays or tracers flow, s."""
 HUMAN_REFRESH_S = 0.2
 """While the human walks, the field (its term is part of it) is redrawn this often."""
+LABEL_REFRESH_S = 0.25
+"""Labels are laid out again at most this often while the camera moves."""
+PLOT_REFRESH_S = 0.25
+"""The plots are redrawn at most this often while the simulation plays."""
+PLOT_POINTS = 1500
+"""The plots show the whole run, thinned to at most this many points."""
 DRAG_VERTICES = 14400
 """Surface vertices while a drag is in progress (full resolution on release)."""
+ERROR_RETRY_S = (0.2, 2.0)
+"""A failing pass is retried after 0.2 s, doubling to 2 s while the same error repeats."""
 
 
 @dataclass
@@ -54,14 +71,18 @@ class DrawTarget:
     scene: viser.SceneApi
     gui: viser.GuiApi
     atomic: Callable[[], AbstractContextManager[None]]
-    cameras: Callable[[], Sequence[viser.CameraHandle]]
+    clients: Callable[[], Sequence[viser.ClientHandle]]
+    """The browser tabs that show this sandbox (one, or every tab with --shared)."""
     flush: Callable[[], None] = lambda: None
     """Send buffered messages now instead of at the end of viser's send window."""
+
+    def cameras(self) -> list[viser.CameraHandle]:
+        return [c.camera for c in self.clients()]
 
 
 @dataclass
 class LoopStats:
-    """Timings of the last field update (read by the benchmark and tests)."""
+    """What the last passes drew (read by the benchmark and tests)."""
 
     updates: int = 0
     last_compute_ms: float = 0.0
@@ -76,10 +97,19 @@ class LoopStats:
     outcome: str | None = None
     """What the banner shows (the live outcome, see :attr:`SimRunner.shown`)."""
     stuck_kind: str | None = None
-
-
-ERROR_RETRY_S = (0.2, 2.0)
-"""A failing pass is retried after 0.2 s, doubling to 2 s while the same error repeats."""
+    font: float = 1.0
+    """The labels' screen scale of the last layout."""
+    label_visible: list[bool] = field(default_factory=list)
+    camera: str = ""
+    """The last camera move: "overview", "top", "inspect" or "lesson"."""
+    camera_pose: CameraPoseT | None = None
+    notified: list[str] = field(default_factory=list)
+    """Messages sent as notifications, oldest first (the last 20)."""
+    probe: dict[str, float] = field(default_factory=dict)
+    plot_range: tuple[float, float] = (0.0, 0.0)
+    """The time span the plots show, s."""
+    tracers: int = 0
+    """Tracer frames drawn."""
 
 
 class SandboxLoop(threading.Thread):
@@ -100,17 +130,23 @@ class SandboxLoop(threading.Thread):
         self.robot_nodes = draw.RobotNodes()
         self.object_nodes = draw.ObjectNodes()
         self.critical_nodes = draw.CriticalNodes()
+        self.axis_nodes = AxisNodes()
         self.gizmos = Gizmos()
         self.runner = SimRunner(state.scene)
         self.result: FieldFrame | None = None
-        self._gizmo_count = -1
+        self._gizmo_key: tuple[object, ...] | None = None
         self._robot_model: str | None = "?"
         self._last_tick = time.perf_counter()
         self._last_plot = 0.0
+        self._last_labels = 0.0
         self._sim_scene: Scene = state.scene
         self._field_human: HumanNow | None = None
         """Where the human was in the field drawn last."""
         self._field_time = 0.0
+        self._notified_seq = 0
+        self._tracers: Tracers | None = None
+        self._tracer_node: viser.PointCloudHandle | None = None
+        self._probe_node: viser.FrameHandle | None = None
         self.updated = threading.Event()
         """Set after every pass that drew the field (tests wait on it)."""
 
@@ -141,19 +177,31 @@ class SandboxLoop(threading.Thread):
             else:
                 last_error = ""
 
+    def camera_moved(self) -> None:
+        """A client's camera moved (viser's camera callback): lay the labels out again."""
+        if time.monotonic() - self._last_labels > LABEL_REFRESH_S:
+            self.state.mark("labels")
+
     def pass_once(self) -> None:
         snap = self.state.take()
         now = time.perf_counter()
         wall = now - self._last_tick
         self._last_tick = now
         sim_changed = self._advance_sim(snap, wall)
-        if not snap.dirty and not sim_changed:
+        tracing = snap.view.tracers and self.result is not None
+        if not snap.dirty and not sim_changed and not tracing:
             return
         # compute outside atomic(): the frame comes from a worker process
         need = "field" in snap.dirty or self.result is None or self._human_walked(snap)
         frame = self._compute(snap) if need else None
         if self.state.closed:
             return
+        if frame is not None and self.state.scene_version != snap.scene_version and \
+                self.result is not None:
+            # the scene changed while the frame was computed: never draw the last scene's
+            # streamlines over the new one; the next pass computes the new frame
+            self.state.mark("field")
+            frame = None
         with self.target.atomic():
             if frame is not None:
                 self._draw_field(snap, frame)
@@ -161,23 +209,33 @@ class SandboxLoop(threading.Thread):
             assert self.result is not None
             if "gui" in snap.dirty:
                 self._sync_gui(snap)
-            if "gizmos" in snap.dirty or self._gizmo_count != _n_targets(snap.scene):
+            self._notify(snap)
+            gizmo_key = (snap.target, snap.view.presentation, _n_targets(snap.scene))
+            rebuild = "gizmos" in snap.dirty and not snap.dragging  # never under the mouse
+            if rebuild or gizmo_key != self._gizmo_key:
                 build_gizmos(self.target.scene, self.gizmos, snap.scene, self.state,
-                             self._height_fn(hm))
-                self._gizmo_count = _n_targets(snap.scene)
+                             self._height_fn(hm), snap.target,
+                             visible=not snap.view.presentation and snap.inspect_index is None)
+                self._gizmo_key = gizmo_key
             elif not snap.dragging and "objects" in snap.dirty:
                 place_gizmos(self.gizmos, snap.scene, self._height_fn(hm))
-            if "objects" in snap.dirty or "field" in snap.dirty:
-                draw.draw_objects(self.target.scene, self.object_nodes, snap.scene,
-                                  self.result.field, hm, snap.view.obstacle_style,
-                                  snap.selected)
-            if "inspect" in snap.dirty or ("field" in snap.dirty and
-                                           snap.inspect_index is not None):
+            if "objects" in snap.dirty or frame is not None:
+                draw.draw_objects(self.target.scene, self.object_nodes, snap.scene, hm,
+                                  snap.view.obstacle_style, snap.target,
+                                  on_pick=self.state.select_target)
+            if frame is not None or "labels" in snap.dirty or "gui" in snap.dirty:
+                self._draw_labels(snap)
+            if "inspect" in snap.dirty or "camera" in snap.dirty or (
+                    frame is not None and snap.inspect_index is not None):
                 self._draw_inspect(snap)
+            if "probe" in snap.dirty or frame is not None:
+                self._draw_probe(snap)
+            if tracing or (frame is not None and self._tracer_node is not None):
+                self._draw_tracers(snap, wall)
             # while dragging (and not playing) the robot stands still: skip its layer, it is
             # redrawn on the surface when the drag ends
             idle_drag = snap.dragging and not snap.sim.playing and "robot" not in snap.dirty
-            if not idle_drag and (sim_changed or "robot" in snap.dirty or "field" in snap.dirty):
+            if not idle_drag and (sim_changed or "robot" in snap.dirty or frame is not None):
                 self._draw_robot(snap)
         self.target.flush()
         if frame is not None:
@@ -227,20 +285,28 @@ class SandboxLoop(threading.Thread):
         api = self.target.scene
         inspecting = snap.inspect_index is not None
         nbytes = draw.draw_surface(api, self.field_nodes, res.surface_glb, visible=not inspecting)
+        surface = self.field_nodes.surface
+        if surface is not None:
+            surface.on_click(self._on_surface_click)
         nbytes += draw.draw_streamlines(api, self.field_nodes, res.line_points, res.line_colors,
                                         v.show_streamlines and not inspecting)
         draw.draw_arrows(api, self.field_nodes, res.arrow_points, res.arrow_colors,
                          snap.scene.extent, v.show_arrows and not inspecting)
-        draw.draw_critical(api, self.critical_nodes, res.critical, res.height,
-                           snap.scene.extent)
-        if self.critical_nodes.frame is not None and inspecting:
-            self.critical_nodes.frame.visible = False
-        _set_content(self.gui.legend, legend_html(v.surface, res.height.quantiles))
+        mode = v.surface if v.surface != "robot" or snap.scene.robot is not None \
+            else "log_speed"
+        _set_content(self.gui.legend, legend_html(mode, res.height.quantiles))
         _set_content(self.gui.critical_list,
                      draw.critical_markdown(res.critical, res.rest_annuli, res.critical_done))
-        opts = tuple(f"{i}: {c.kind}" for i, c in enumerate(res.critical)) or ("-",)
+        opts = tuple(f"{i}: {draw.kind_text(c)}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
             self.gui.critical_select.options = opts
+        draw_axes(api, self.axis_nodes, snap.scene, self._font(snap), v.presentation)
+        if snap.inspect_kind is not None and res.critical_done:
+            kinds = [("trap" if c.trap else c.kind) for c in res.critical]
+            want = snap.inspect_kind
+            index = next((i for i, k in enumerate(kinds)
+                          if k == want and not res.critical[i].inside_obstacle), None)
+            self.state.resolve_inspect(index)
         self.stats.updates += 1
         self.stats.last_compute_ms = res.compute_ms
         self.stats.last_draw_ms = 1e3 * (time.perf_counter() - t0)
@@ -248,6 +314,57 @@ class SandboxLoop(threading.Thread):
         self.stats.critical = list(res.critical)
         self.stats.n_segments = len(res.line_points)
         self.stats.n_vertices = res.nx * res.ny
+
+    def _font(self, snap: Snapshot) -> float:
+        """The labels' screen scale for the tallest view that shows this sandbox."""
+        heights = [c.camera.image_height for c in self.target.clients()
+                   if c.camera.update_timestamp]
+        return font_scale(max(heights, default=800), snap.view.presentation)
+
+    def _draw_labels(self, snap: Snapshot) -> None:
+        """Critical points with labels laid out so none overlaps another (for the first
+        client's camera), at the size the viewport asks for; the key's text."""
+        assert self.result is not None
+        res = self.result
+        font = self._font(snap)
+        self._last_labels = time.monotonic()
+        xy = np.array([c.position for c in res.critical], dtype=np.float64).reshape(-1, 2)
+        z = res.height.z_at(xy) + 0.01 * snap.scene.extent if len(xy) else np.zeros(0)
+        z = np.maximum(z, self._lift(snap, xy)) if len(xy) else z
+        placements = None
+        cams = [c.camera for c in self.target.clients() if c.camera.update_timestamp]
+        if cams and len(xy):
+            cam = cams[0]
+            view = CameraView(tuple(cam.position), tuple(cam.look_at),
+                              tuple(cam.up_direction), float(cam.fov),
+                              float(cam.image_width), float(cam.image_height))
+            marker_px = 0.012 * snap.scene.extent  # lift the labels off their markers
+            placements = declutter(np.c_[xy, z + marker_px], draw.label_texts(res.critical),
+                                   draw.label_priority(res.critical), view, font,
+                                   blocked=[(0.0, view.height_px - 150.0 * font,
+                                             view.width_px * 0.46, view.height_px)])
+        draw.draw_critical(self.target.scene, self.critical_nodes, res.critical, res.height,
+                           snap.scene.extent, font=font, placements=placements,
+                           lift=lambda p: self._lift(snap, p))
+        if self.critical_nodes.frame is not None:
+            self.critical_nodes.frame.visible = snap.inspect_index is None
+        self.stats.font = font
+        self.stats.label_visible = [lab.visible for lab in self.critical_nodes.labels]
+        mode = snap.view.surface if snap.view.surface != "robot" or \
+            snap.scene.robot is not None else "log_speed"
+        _set_content(self.gui.legend, legend_html(mode, res.height.quantiles) +
+                     key_html(mode, res.height, res.line_speeds if snap.view.show_streamlines
+                              else None, snap.view.presentation))
+
+    def _lift(self, snap: Snapshot, xy: np.ndarray) -> np.ndarray:
+        """The lowest height a marker at ``xy`` may sit at: above the tops of the bodies it
+        is on or next to (their boxes float above the surface), else nothing."""
+        assert self.result is not None
+        f = self.result.field
+        if f.n_obstacles == 0:
+            return np.zeros(len(xy))
+        near = inside_obstacles(f, xy, margin=0.015 * snap.scene.extent)
+        return np.where(near, draw.body_top(snap.scene, self.result.height), 0.0)
 
     def _height(self) -> HeightMap:
         assert self.result is not None
@@ -262,10 +379,54 @@ class SandboxLoop(threading.Thread):
         g = self.gui
         sync_gui(g, snap.scene, snap.scene_key or None)
         sync_obstacle_editor(g, snap.scene, snap.selected)
+        sync_targets(g, snap.scene, snap.target)
         sync_view(g, snap.view, snap.sim.time_scale)
-        msg = self.state.message
-        g.message.content = plain_text(msg)  # it may quote file names and keys
-        g.message.visible = bool(msg)
+        sync_lesson(g, snap.lesson, snap.lesson_step)
+        g.message.content = plain_text(snap.message)  # it may quote file names and keys
+        g.message.visible = bool(snap.message)
+
+    def _notify(self, snap: Snapshot) -> None:
+        """Each new message as a notification in the tabs that show this sandbox."""
+        if snap.message_seq == self._notified_seq:
+            return
+        self._notified_seq = snap.message_seq
+        if not snap.message:
+            return
+        title = "Refused" if snap.message.startswith(("Upload rejected", "Ignored")) or \
+            ": " in snap.message.split(" ")[0] else "qh-sandbox"
+        for client in self.target.clients():
+            client.add_notification(title, snap.message, auto_close_seconds=8.0,
+                                    with_close_button=True)
+        self.stats.notified = [*self.stats.notified[-19:], snap.message]
+
+    # -- camera, close-ups, probe, tracers --------------------------------------------------
+
+    def _camera_pose(self, snap: Snapshot, kind: str, cam: viser.CameraHandle | None
+                     ) -> CameraPoseT:
+        res = self.result
+        pts = [c.position for c in res.critical if not c.inside_obstacle] if res else []
+        robot = (self.runner.pose.x, self.runner.pose.y) if snap.scene.robot else None
+        box = interest_box(snap.scene, pts, robot)
+        fov, aspect = (cam.fov, cam.aspect) if cam is not None and cam.update_timestamp \
+            else (math.radians(75.0), 1.0)
+        relief = res.height.height_scale * res.height.z_extent if res else None
+        if kind == "top":
+            return top_pose(snap.scene, fov, aspect, box, relief)
+        return overview_pose(snap.scene, fov, aspect, box, relief)
+
+    def _fly(self, snap: Snapshot, request: object) -> None:
+        clients = list(self.target.clients())
+        for client in clients:
+            if isinstance(request, CameraPose):
+                pose = (request.position, request.look_at)
+                kind = "lesson"
+            else:
+                kind = str(request)
+                pose = self._camera_pose(snap, kind, client.camera)
+            fly(client.camera, pose)
+            self.stats.camera, self.stats.camera_pose = kind, pose
+            # viser's own Reset View returns to this scene's overview
+            set_reset_pose([client], self._camera_pose(snap, "overview", client.camera))
 
     def _draw_inspect(self, snap: Snapshot) -> None:
         assert self.result is not None
@@ -284,11 +445,13 @@ class SandboxLoop(threading.Thread):
         if self.critical_nodes.frame is not None:
             self.critical_nodes.frame.visible = not inspecting
         for gizmo in self.gizmos.handles.values():  # they would dwarf the close-up
-            gizmo.visible = not inspecting
+            gizmo.visible = not inspecting and not snap.view.presentation
         if point is None:
             draw.draw_inspect(api, self.critical_nodes, None, None, 0.0, 0.0)
-            if "camera" in snap.dirty:
-                self._camera_overview(snap.scene)
+            if snap.camera_request is not None:
+                self._fly(snap, snap.camera_request)
+            elif "camera" in snap.dirty and self.stats.camera == "inspect":
+                self._fly(snap, "overview")  # the close-up ended: back to the overview
             return
         sing = res.probe.singular_points()
         p = np.asarray(point.position)
@@ -298,16 +461,75 @@ class SandboxLoop(threading.Thread):
                               lambda pts: inside_obstacles(res.field, pts), point.position, half)
         base = float(self._height_fn(self._height())(point.position))
         draw.draw_inspect(api, self.critical_nodes, local, point, base, half)
-        if "camera" in snap.dirty:
+        if "camera" in snap.dirty or "inspect" in snap.dirty:
             zc = base + float(local.vertices[:, 2].mean())
             for cam in self.target.cameras():
                 # position first: setting it keeps the orientation and drags look_at along
                 cam.position = (p[0], p[1] - 3.0 * half, zc + 2.5 * half)
                 cam.look_at = (p[0], p[1], zc)
+            self.stats.camera = "inspect"
 
-    def _camera_overview(self, scene: Scene) -> None:
-        for cam in self.target.cameras():
-            set_overview_camera(cam, scene)
+    def _on_surface_click(self, event: viser.SceneNodePointerEvent[viser.GlbHandle]) -> None:
+        """A click on the surface: probe the field where the ray meets it."""
+        res = self.result
+        if res is None:
+            return
+        xy = _ray_surface(res.height, self.state.scene.bounds,
+                          np.asarray(event.ray_origin, dtype=float),
+                          np.asarray(event.ray_direction, dtype=float))
+        if xy is not None:
+            self.state.set_probe(xy)
+
+    def _draw_probe(self, snap: Snapshot) -> None:
+        """Phi, v and |v| of the field shown where the surface was clicked."""
+        if self._probe_node is not None and not self._probe_node._impl.removed:
+            self._probe_node.remove()
+        self._probe_node = None
+        if snap.probe is None or self.result is None:
+            return
+        res = self.result
+        pt = np.array([snap.probe], dtype=np.float64)
+        v = np.asarray(res.probe.velocity(pt), dtype=np.float64)[0]
+        sp = float(np.hypot(*v))
+        phi = None if res.probe.sensed is not None else float(potential(res.field, pt)[0])
+        x, y = snap.probe
+        z = float(res.height.z_at(pt)[0]) + 0.01 * snap.scene.extent
+        text = (f"({x:.3f}, {y:.3f}): " + (f"Phi = {phi:.4g}, " if phi is not None else "") +
+                f"v = ({v[0]:.3g}, {v[1]:.3g}), |v| = {sp:.3g}")
+        self.stats.probe = {"x": x, "y": y, "vx": float(v[0]), "vy": float(v[1]), "speed": sp,
+                            **({"phi": phi} if phi is not None else {})}
+        api = self.target.scene
+        self._probe_node = api.add_frame("/probe", show_axes=False, position=(x, y, z))
+        api.add_icosphere("/probe/dot", radius=0.008 * snap.scene.extent, color=(255, 255, 255))
+        api.add_label("/probe/label", text, anchor="bottom-left",
+                      font_screen_scale=self._font(snap), position=(0.0, 0.0, 0.0))
+        which = "robot's field" if phi is None else "field"
+        self.gui.probe.content = f"**Probe** ({which}) at {plain_text(text)}"
+
+    def _draw_tracers(self, snap: Snapshot, wall_s: float) -> None:
+        """Advance and draw the tracer particles (or remove them when switched off)."""
+        assert self.result is not None
+        if not snap.view.tracers or snap.inspect_index is not None:
+            if self._tracer_node is not None and not self._tracer_node._impl.removed:
+                self._tracer_node.remove()
+            self._tracer_node = None
+            self._tracers = None
+            return
+        res = self.result
+        if self._tracers is None or self._tracers.bounds != snap.scene.bounds:
+            self._tracers = Tracers.spawn(snap.scene.bounds, seed=self.tab & 0xFFFF)
+        f = res.field
+        self._tracers = self._tracers.advance(
+            res.probe.velocity, lambda p: inside_obstacles(f, p), min(wall_s, 0.1),
+            snap.scene.extent)
+        xy = self._tracers.xy
+        z = res.height.z_at(xy) + 0.006 * snap.scene.extent
+        pts = np.c_[xy, z].astype(np.float32)
+        size = 0.006 * snap.scene.extent * (1.6 if snap.view.presentation else 1.0)
+        self._tracer_node = self.target.scene.add_point_cloud(
+            "/field/tracers", pts, colors=(255, 255, 255), point_size=size,
+            point_shape="circle")
+        self.stats.tracers += 1
 
     # -- simulation ------------------------------------------------------------------------
 
@@ -325,7 +547,8 @@ class SandboxLoop(threading.Thread):
             self.runner.update_scene(scene, self._sim_scene)
             self._sim_scene = scene
             changed = True
-        n = snap.sim.step_requests
+        # Step: a stride of STEP_S simulated seconds (one fixed step was invisible)
+        n = snap.sim.step_requests * max(1, round(STEP_S / self.runner.dt))
         if snap.sim.playing and self.runner.can_run:
             n += max(1, min(400, round(min(wall_s, 0.25) * snap.sim.time_scale
                                        / self.runner.dt)))
@@ -361,27 +584,78 @@ class SandboxLoop(threading.Thread):
         hz = 0.0 if r.human is None else float(hm.z_at(np.array([r.human]))[0])
         draw.draw_robot(api, self.robot_nodes, r.pose, z, scene.robot, trail,
                         trail_z.astype(np.float32), r.human if r.time > 0 else None, hz,
-                        scene.extent, self.object_nodes.handles.get("/objects/human"))
+                        scene.extent, self.object_nodes.handles.get("/objects/human"),
+                        presentation=snap.view.presentation)
         self.stats.robot_xy = (r.pose.x, r.pose.y)
         self.stats.sim_time = r.time
         self.stats.outcome = r.shown
         self.stats.stuck_kind = r.stuck_kind
         g = self.gui
-        if r.banner is not None:
-            g.banner.content = f"## {r.banner}"
-        elif scene.robot is None:
-            g.banner.content = "_This scene has no robot._"
+        if scene.robot is None:
+            banner = "_This scene has no robot._"
         else:
-            g.banner.content = "_running_" if snap.sim.playing else "_paused_"
-        g.sim_status.content = (f"t = {r.time:.2f} s, status {r.status}, position "
-                                f"({r.pose.x:.3f}, {r.pose.y:.3f}), speed {r.pose.speed:.3f}")
+            what = r.banner if r.banner is not None else (
+                "running" if snap.sim.playing else "paused")
+            banner = f"**t = {r.time:.2f} s** · {what}"
+        _set_content(g.banner, banner)
+        _set_content(g.sim_status, f"t = {r.time:.2f} s, status {r.status}, position "
+                                   f"({r.pose.x:.3f}, {r.pose.y:.3f}), speed {r.pose.speed:.3f}")
         now = time.perf_counter()
-        if r.history and (now - self._last_plot > 0.2 or not snap.sim.playing):
+        if r.history and (now - self._last_plot > PLOT_REFRESH_S or not snap.sim.playing
+                          or "robot" in snap.dirty):
             self._last_plot = now
-            t, sp, steer, dist = r.plot_arrays()
-            g.plots.speed.data = (t, sp)
-            g.plots.steer.data = (t, steer)
-            g.plots.distance.data = (t, dist)
+            self._draw_plots()
+
+    def _draw_plots(self) -> None:
+        """The whole run so far (thinned to :data:`PLOT_POINTS`), on an x axis from 0 to
+        the present: the plots once showed the first 2 s of an 11 s run."""
+        t, sp, steer, dist = self.runner.plot_arrays()
+        if len(t) > PLOT_POINTS:
+            keep = np.unique(np.r_[np.linspace(0, len(t) - 1, PLOT_POINTS).astype(int)])
+            t, sp, steer, dist = t[keep], sp[keep], steer[keep], dist[keep]
+        t_end = max(float(t[-1]) if len(t) else 0.0, 1e-3)
+        g = self.gui.plots
+        x_scale = viser.uplot.Scale(time=False, auto=False, range=(0.0, t_end))
+        for handle, y in ((g.speed, sp), (g.steer, steer), (g.distance, dist)):
+            handle.data = (t, y)
+            handle.scales = {"x": x_scale, "y": viser.uplot.Scale(auto=True)}
+        self.stats.plot_range = (0.0, t_end)
+
+
+def _ray_surface(hm: HeightMap, bounds: tuple[tuple[float, float], tuple[float, float]],
+                 origin: np.ndarray, direction: np.ndarray) -> tuple[float, float] | None:
+    """Where a view ray first meets the drawn surface, (x, y) units, or None.
+
+    >>> from app.sandbox.surface import HeightMap
+    >>> flat = HeightMap("phi", 0.0, 1.0, 1.0, 1.0, values=np.zeros((3, 3), np.float32),
+    ...                  origin=(0.0, 0.0), spacing=(0.5, 0.5))
+    >>> _ray_surface(flat, ((0, 0), (1, 1)), np.array([0.5, 0.5, 2.0]), np.array([0, 0, -1.0]))
+    (0.5, 0.5)
+    """
+    d = direction / max(float(np.linalg.norm(direction)), 1e-12)
+    (x0, y0), (x1, y1) = bounds
+    top = float(hm.z(np.array([hm.hi]))[0]) + 1e-6
+    # march from where the ray enters the slab below the surface's top to where it leaves z=0
+    t_lo = 0.0 if origin[2] <= top or d[2] >= 0 else (top - origin[2]) / d[2]
+    t_hi = (-origin[2] / d[2]) if d[2] < 0 else t_lo + 4.0 * max(x1 - x0, y1 - y0)
+    ts = np.linspace(t_lo, t_hi, 600)
+    p = origin[None, :] + ts[:, None] * d[None, :]
+    inside = (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+    below = (p[:, 2] - hm.z_at(p[:, :2])) <= 0
+    hit = np.flatnonzero(below & inside)
+    if hit.size == 0:
+        return None
+    k = int(hit[0])
+    a, b = (ts[k - 1], ts[k]) if k > 0 else (ts[0], ts[0])
+    for _ in range(30):  # bisect the crossing
+        m = 0.5 * (a + b)
+        q = origin + m * d
+        if q[2] - float(hm.z_at(q[None, :2])[0]) > 0:
+            a = m
+        else:
+            b = m
+    q = origin + b * d
+    return float(q[0]), float(q[1])
 
 
 def _footprint(pose: Pose, robot: Robot | None, extent: float) -> np.ndarray:
@@ -416,61 +690,3 @@ def _set_content(handle: viser.GuiMarkdownHandle | viser.GuiHtmlHandle, text: st
 def _n_targets(scene: Scene) -> int:
     return len(scene.obstacles) + sum(
         getattr(scene, t) is not None for t in ("goal", "human", "robot"))
-
-
-OVERVIEW_ELEVATION_DEG = 67.0
-"""The overview looks at the scene from the -y side, this far above the horizon."""
-OVERVIEW_FILL = 0.8
-"""Share of the view's limiting side the scene's box takes in the overview."""
-
-
-def overview_pose(
-    scene: Scene, fov_rad: float = math.radians(75.0), aspect: float = 1.0,
-) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """``(position, look_at)`` of the overview camera, world units: from the -y side at
-    :data:`OVERVIEW_ELEVATION_DEG`, so the layout reads like the paper's plan view and the
-    surface's relief still shows, at the distance where the scene's box (the bounds,
-    surface heights up to a quarter of the extent) reaches :data:`OVERVIEW_FILL` of the
-    view's half-size on its tightest side (vertical field of view ``fov_rad``, width /
-    height ``aspect``), found by bisection on the pinhole projection of its corners."""
-    (x0, y0), (x1, y1) = scene.bounds
-    relief = 0.25 * scene.extent
-    look_at = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * relief])
-    el = math.radians(OVERVIEW_ELEVATION_DEG)
-    back = np.array([0.0, -math.cos(el), math.sin(el)])  # from look_at towards the camera
-    right = np.array([1.0, 0.0, 0.0])
-    up = np.cross(right, -back)
-    corners = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (0.0, relief)])
-    rel = corners - look_at
-    t = math.tan(0.5 * fov_rad)
-    a = max(aspect, 1e-3)
-
-    def reach(dist: float) -> float:
-        depth = dist - rel @ back  # along the line of sight, from the camera
-        if depth.min() <= 0:
-            return math.inf
-        return float(max(np.abs(rel @ right / (depth * t * a)).max(),
-                         np.abs(rel @ up / (depth * t)).max()))
-
-    lo, hi = 0.0, scene.extent
-    while reach(hi) > OVERVIEW_FILL:
-        lo, hi = hi, 2.0 * hi
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if reach(mid) > OVERVIEW_FILL else (lo, mid)
-    position = look_at + hi * back
-    return ((float(position[0]), float(position[1]), float(position[2])),
-            (float(look_at[0]), float(look_at[1]), float(look_at[2])))
-
-
-def set_overview_camera(cam: viser.CameraHandle, scene: Scene) -> None:
-    """Fly a client's camera to :func:`overview_pose`, framed for its field of view and
-    aspect once the client has reported them (viser's defaults before)."""
-    if cam.update_timestamp:
-        position, look_at = overview_pose(scene, cam.fov, cam.aspect)
-    else:
-        position, look_at = overview_pose(scene)
-    cam.up_direction = (0.0, 0.0, 1.0)
-    # position first: setting it keeps the orientation and drags look_at along
-    cam.position = position
-    cam.look_at = look_at

@@ -24,6 +24,7 @@ any Host header, and answers a client's ``ShareUrlRequest`` by opening its share
 viser builds its websockets server inside its constructor, with no hook for
 ``process_request``; :func:`guarded_websockets` wraps ``websockets.asyncio.server.serve``
 for the duration of that constructor only (under a lock), which is where viser calls it.
+The same hook serves the sandbox's own version of the page (:mod:`app.sandbox.page`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ from urllib.parse import urlsplit
 import viser
 from websockets.asyncio.server import ServerConnection
 from websockets.http11 import Request, Response
+
+from app.sandbox.page import page_handler
 
 __all__ = [
     "MAX_INCOMING_MESSAGE_BYTES",
@@ -258,7 +261,9 @@ def guarded_websockets(policy: AccessPolicy) -> Iterator[None]:
     original = wss.serve
 
     def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        return original(*args, process_request=policy.wrap(process_request), **kwargs)
+        # the policy first, then the sandbox's page (app.sandbox.page), then viser's
+        return original(*args, process_request=policy.wrap(page_handler(process_request)),
+                        **kwargs)
 
     with _SERVE_PATCH:
         wss.serve = serve  # type: ignore[misc,assignment]

@@ -24,9 +24,10 @@ from types import FrameType
 import viser
 
 from app.sandbox.allocator import keep_freed_memory
+from app.sandbox.camera import fly, overview_pose, set_reset_pose
 from app.sandbox.compute import ComputePool
 from app.sandbox.gui import GuiHandles, build_gui, connect, limit_uploads
-from app.sandbox.loop import DrawTarget, SandboxLoop, overview_pose, set_overview_camera
+from app.sandbox.loop import DrawTarget, SandboxLoop
 from app.sandbox.security import AccessPolicy, disable_share_tunnel, guarded_websockets
 from app.sandbox.state import SandboxState
 from qhcore.scene import Scene, SceneError, resolve_scene
@@ -110,7 +111,7 @@ class SandboxServer:
         self._init_camera()
         if shared:
             self.shared_sandbox = self._make(self.server.scene, self.server.gui,
-                                             self.server.atomic, self._all_cameras,
+                                             self.server.atomic, self._all_clients,
                                              self.server.flush, tab=-1)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
@@ -127,34 +128,44 @@ class SandboxServer:
         self.server.initial_camera.position = position
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
 
-    def _all_cameras(self) -> list[viser.CameraHandle]:
-        return [c.camera for c in self.server.get_clients().values()]
+    def _all_clients(self) -> list[viser.ClientHandle]:
+        return list(self.server.get_clients().values())
 
     def _make(self, scene_api: viser.SceneApi, gui_api: viser.GuiApi, atomic: object,
-              cameras: object, flush: object, tab: int) -> Sandbox:
+              clients: object, flush: object, tab: int) -> Sandbox:
         state = SandboxState(scene=self.scene, initial_scene=self.scene, scene_key=self.scene_key,
                              selected=0 if self.scene.obstacles else None)
         handles = build_gui(gui_api, self.scene, self.scene_key)
         connect(handles, state)
         limit_uploads(gui_api, handles.upload, state)
         target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
-                            cameras=cameras, flush=flush)  # type: ignore[arg-type]
+                            clients=clients, flush=flush)  # type: ignore[arg-type]
         loop = SandboxLoop(state, target, handles, self.scene_key, pool=self.pool, tab=tab)
         loop.start()
         return Sandbox(state, handles, loop)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         if self.shared:
-            set_overview_camera(client.camera, self.shared_sandbox.state.scene
-                                if self.shared_sandbox else self.scene)
+            sb = self.shared_sandbox
+            assert sb is not None
+            self._welcome(client, sb)
             return
         client.gui.configure_theme(show_share_button=False, control_width="medium")
         client.gui.main_panel.dock_right()
-        sb = self._make(client.scene, client.gui, client.atomic, lambda: [client.camera],
+        sb = self._make(client.scene, client.gui, client.atomic, lambda: [client],
                         client.flush, tab=client.client_id)
         with self._lock:
             self.sandboxes[client.client_id] = sb
-        set_overview_camera(client.camera, self.scene)
+        self._welcome(client, sb)
+
+    def _welcome(self, client: viser.ClientHandle, sb: Sandbox) -> None:
+        """A new tab: the overview (and viser's Reset View) for its scene; label layout
+        follows its camera."""
+        pose = overview_pose(sb.state.scene)
+        fly(client.camera, pose)
+        set_reset_pose([client], pose)
+        client.camera.on_update(lambda _cam: sb.loop.camera_moved())
+        sb.state.request_camera("overview")  # framed for its aspect once it reports it
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:

@@ -13,20 +13,30 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
-from qhcore.scene import Scene, SceneError
+from qhcore.scene import (
+    CameraPose,
+    LessonStep,
+    Scene,
+    SceneError,
+    list_static_scenes,
+    load_scene,
+)
 
-Layer = Literal["field", "objects", "gizmos", "gui", "robot", "inspect", "camera"]
+Layer = Literal["field", "objects", "gizmos", "gui", "robot", "inspect", "camera", "labels",
+                "probe"]
 ALL_LAYERS: frozenset[Layer] = frozenset(
-    ("field", "objects", "gizmos", "gui", "robot", "inspect", "camera"))
+    ("field", "objects", "gizmos", "gui", "robot", "inspect", "camera", "labels", "probe"))
 DragTarget = str
 """"goal", "human", "robot" or "obstacle:<index>"."""
+CameraRequest = Literal["overview", "top"] | CameraPose | None
+"""A one-shot camera move the loop carries out."""
 
 
 @dataclass(frozen=True)
 class ViewParams:
     """Display settings that do not change the scene."""
 
-    surface: Literal["phi", "log_speed"] = "phi"
+    surface: Literal["phi", "log_speed", "robot"] = "phi"
     height_scale: float = 1.0
     """Multiplies the surface's display height (1: a quarter of the bounds' extent)."""
     streamline_density: int = 8
@@ -36,6 +46,10 @@ class ViewParams:
     obstacle_style: Literal["paper", "cylinder"] = "paper"
     n_vertices: int = 25600
     """Surface grid vertices (the grid adapts to the bounds' aspect)."""
+    presentation: bool = False
+    """Projector mode: bigger labels and lines, no gizmos."""
+    tracers: bool = False
+    """Tracer particles flowing with the field shown."""
 
 
 @dataclass
@@ -61,6 +75,17 @@ class Snapshot:
     scene_version: int
     sim: SimControl
     scene_key: str = ""
+    target: str | None = None
+    """The selected object ("obstacle:<i>", "goal", "human", "robot"): its gizmo is shown."""
+    camera_request: CameraRequest = None
+    inspect_kind: str | None = None
+    """Inspect the first critical point of this kind once the field is drawn (a lesson)."""
+    probe: tuple[float, float] | None = None
+    """Where the user last probed the surface, units."""
+    lesson: tuple[LessonStep, ...] = ()
+    lesson_step: int = -1
+    message: str = ""
+    message_seq: int = 0
 
 
 @dataclass
@@ -72,14 +97,25 @@ class SandboxState:
     view: ViewParams = field(default_factory=ViewParams)
     selected: int | None = None
     """Index of the obstacle the editor shows."""
+    target: str | None = None
+    """The selected object, whose gizmo is shown: "obstacle:<i>", "goal", "human", "robot"."""
     inspect_index: int | None = None
     """Critical point being inspected (index in the last computed list)."""
+    inspect_kind: str | None = None
+    """A lesson step's inspect request, resolved once the field is drawn."""
     message: str = ""
-    """Last user-facing error, shown in the GUI."""
+    """Last user-facing message (a refusal, a load), shown in the panel and notified."""
+    message_seq: int = 0
+    """Bumped with every message (the loop notifies each new one)."""
     scene_key: str = ""
-    """What the scene dropdown shows: a static scene's name, or "upload: <file>"."""
+    """What the scene dropdown shows: a static scene's stem, or "upload: <file>"."""
     scene_version: int = 0
     """Bumped on every scene change; the loop compares to know the sim must re-read it."""
+    camera_request: CameraRequest = None
+    probe: tuple[float, float] | None = None
+    lesson: tuple[LessonStep, ...] = ()
+    """The open lesson's steps (kept while its steps open other scenes)."""
+    lesson_step: int = -1
     dragging: bool = False
     closed: bool = False
     sim: SimControl = field(default_factory=SimControl)
@@ -89,6 +125,10 @@ class SandboxState:
 
     def __post_init__(self) -> None:
         self._wake = threading.Condition(self._lock)
+        if self.target is None:
+            self.target = _default_target(self.scene, self.selected)
+        if not self.lesson and self.scene.lesson:
+            self.lesson = self.scene.lesson
 
     # -- intents (called from callbacks) -------------------------------------------------
 
@@ -122,75 +162,123 @@ class SandboxState:
                 return False
             n = len(self.scene.obstacles)
             self.selected = min(i, n - 1) if n else None
+            self.target = _default_target(self.scene, self.selected)
             return True
 
     def _selected_locked(self) -> int | None:
         i = self.selected
         if i is None or not 0 <= i < len(self.scene.obstacles):
-            self.message = "Select an obstacle first."
-            self._dirty.add("gui")
-            self._wake.notify()
+            self._message_locked("Select an obstacle first.")
             return None
         return i
+
+    def _message_locked(self, text: str) -> None:
+        self.message = text
+        self.message_seq += 1
+        self._dirty.add("gui")
+        self._wake.notify()
 
     def _edit_locked(self, edit: Callable[[Scene], Scene], layers: tuple[Layer, ...]) -> bool:
         try:
             new = edit(self.scene)
         except (SceneError, ValueError) as err:
-            self.message = str(err).splitlines()[0] if str(err) else type(err).__name__
-            self._dirty.add("gui")
-            self._wake.notify()
+            self._message_locked(str(err).splitlines()[0] if str(err) else type(err).__name__)
+            self._dirty.update(("objects", "gizmos"))  # a refused drag: snap the gizmo back
             return False
         self.scene = new
         self.scene_version += 1
-        self.message = ""
+        self.message = ""  # the last refusal no longer holds
         self._dirty.update(("field", "objects", "gui", *layers))
         self._wake.notify()
         return True
 
-    def load_scene(self, scene: Scene, key: str = "") -> None:
-        """Replace the whole scene (dropdown or upload): also the reset point of the sim.
-        ``key`` is what the scene dropdown then shows."""
+    def load_scene(self, scene: Scene, key: str = "", *, keep_lesson: bool = False) -> None:
+        """Replace the whole scene (dropdown, upload or a lesson step): also the reset point
+        of the sim. ``key`` is what the scene dropdown then shows. Nothing of the last
+        scene stays (selection, close-up, probe, message); a scene with a lesson opens it."""
         with self._wake:
-            self.scene = scene
-            self.scene_key = key
-            self.initial_scene = scene
-            self.scene_version += 1
-            self.selected = 0 if scene.obstacles else None
-            self.inspect_index = None
-            self.message = ""
-            self.sim = SimControl(playing=False, reset_requested=True,
-                                  time_scale=self.sim.time_scale)
-            self._dirty.update(ALL_LAYERS)
-            self._wake.notify()
+            self._load_locked(scene, key)
+            if not keep_lesson:
+                self.lesson = scene.lesson
+                self.lesson_step = -1
+            if self.lesson and self.lesson_step < 0:
+                self._lesson_locked(0)
+
+    def _load_locked(self, scene: Scene, key: str) -> None:
+        self.scene = scene
+        self.scene_key = key
+        self.initial_scene = scene
+        self.scene_version += 1
+        self.selected = 0 if scene.obstacles else None
+        self.target = _default_target(scene, self.selected)
+        self.inspect_index = None
+        self.inspect_kind = None
+        self.probe = None
+        self.message = ""
+        self.camera_request = "overview"
+        self.sim = SimControl(playing=False, reset_requested=True,
+                              time_scale=self.sim.time_scale)
+        self._dirty.update(ALL_LAYERS)
+        self._wake.notify()
 
     def set_message(self, text: str) -> None:
         with self._wake:
-            self.message = text
-            self._dirty.add("gui")
-            self._wake.notify()
+            self._message_locked(text)
 
     def set_view(self, **changes: object) -> None:
         with self._wake:
             self.view = replace(self.view, **changes)  # type: ignore[arg-type]
-            self._dirty.update(("field", "objects", "robot"))
+            self._dirty.update(("field", "objects", "robot", "gizmos", "labels"))
             self._wake.notify()
 
     def select(self, index: int | None) -> None:
+        """Select obstacle ``index`` (its editor and its gizmo)."""
         with self._wake:
             self.selected = index
-            self._dirty.update(("gui", "objects"))
+            self.target = None if index is None else f"obstacle:{index}"
+            self._dirty.update(("gui", "objects", "gizmos"))
+            self._wake.notify()
+
+    def select_target(self, target: str | None) -> None:
+        """Select an object by target name (a click in the view, the list, a drag)."""
+        with self._wake:
+            if target == self.target:
+                return
+            self.target = target
+            if target is not None and target.startswith("obstacle:"):
+                self.selected = int(target.split(":")[1])
+            self._dirty.update(("gui", "objects", "gizmos"))
             self._wake.notify()
 
     def inspect(self, index: int | None) -> None:
         with self._wake:
             self.inspect_index = index
+            self.inspect_kind = None
             self._dirty.update(("inspect", "camera"))
             self._wake.notify()
 
-    def set_dragging(self, dragging: bool) -> None:
+    def request_camera(self, request: CameraRequest) -> None:
+        """Fly the camera: "overview", "top" or a pose (the close-up ends)."""
+        with self._wake:
+            self.camera_request = request
+            self.inspect_index = None
+            self._dirty.update(("camera", "inspect"))
+            self._wake.notify()
+
+    def set_probe(self, xy: tuple[float, float] | None) -> None:
+        with self._wake:
+            self.probe = xy
+            self._dirty.add("probe")
+            self._wake.notify()
+
+    def set_dragging(self, dragging: bool, target: str | None = None) -> None:
         with self._wake:
             self.dragging = dragging
+            if dragging and target is not None and target != self.target:
+                self.target = target  # dragging selects
+                if target.startswith("obstacle:"):
+                    self.selected = int(target.split(":")[1])
+                self._dirty.update(("gui", "objects"))
             if not dragging:
                 # a full-resolution redraw and gizmo heights once the mouse is released
                 self._dirty.update(("field", "objects", "gizmos"))
@@ -199,23 +287,74 @@ class SandboxState:
     def control_sim(self, *, playing: bool | None = None, step: bool = False,
                     reset: bool = False, time_scale: float | None = None) -> None:
         with self._wake:
-            if playing is not None:
-                self.sim.playing = playing
-            if step:
-                self.sim.step_requests += 1
-                self.sim.playing = False
-            if reset:
-                self.sim.reset_requested = True
-                self.sim.playing = False
-            if time_scale is not None:
-                self.sim.time_scale = time_scale
-            self._dirty.add("robot")
-            self._wake.notify()
+            self._control_locked(playing=playing, step=step, reset=reset,
+                                 time_scale=time_scale)
 
-    def close(self) -> None:
+    def _control_locked(self, *, playing: bool | None = None, step: bool = False,
+                        reset: bool = False, time_scale: float | None = None) -> None:
+        if reset:
+            self.sim.reset_requested = True
+            self.sim.playing = False
+        if playing is not None:
+            self.sim.playing = playing
+        if step:
+            self.sim.step_requests += 1
+            self.sim.playing = False
+        if time_scale is not None:
+            self.sim.time_scale = time_scale
+        self._dirty.add("robot")
+        self._wake.notify()
+
+    # -- lessons ---------------------------------------------------------------------------
+
+    def lesson_go(self, delta: int) -> None:
+        """Open the next (+1) or previous (-1) step of the lesson."""
         with self._wake:
-            self.closed = True
-            self._wake.notify_all()
+            if self.lesson:
+                self._lesson_locked(self.lesson_step + delta)
+
+    def _lesson_locked(self, index: int) -> None:
+        """Open step ``index``: its scene, its settings, its camera and close-up."""
+        index = min(max(index, 0), len(self.lesson) - 1)
+        step = self.lesson[index]
+        self.lesson_step = index
+        if step.scene is not None:
+            # only a shipped scene by its name: a lesson (maybe uploaded) names no paths
+            path = {p.stem: p for p in list_static_scenes()}.get(step.scene)
+            scene = None
+            try:
+                scene = load_scene(path) if path is not None else None
+            except SceneError as err:
+                self._message_locked(f"Lesson step {index + 1}: {err}")
+            if path is None:
+                self._message_locked(f"Lesson step {index + 1}: no shipped scene is called "
+                                     f"{step.scene!r}.")
+            if scene is not None:
+                self._load_locked(scene, step.scene)
+        if step.k_t is not None:
+            k_t = float(step.k_t)
+            self._edit_locked(lambda s: s.with_updates(
+                field=s.field.model_copy(update={"k_t": k_t})), ())
+        changes: dict[str, object] = {}
+        if step.surface is not None:
+            changes["surface"] = step.surface
+        if step.streamlines is not None:
+            changes["show_streamlines"] = step.streamlines
+        if step.tracers is not None:
+            changes["tracers"] = step.tracers
+        if changes:
+            self.view = replace(self.view, **changes)  # type: ignore[arg-type]
+        if step.camera is not None:
+            self.camera_request = step.camera
+            self.inspect_index = None
+        if step.inspect is not None:
+            self.inspect_kind = step.inspect
+        elif step.camera is not None or step.scene is not None:
+            self.inspect_kind = None
+        if step.reset or step.play is not None:
+            self._control_locked(reset=step.reset, playing=step.play)
+        self._dirty.update(ALL_LAYERS)
+        self._wake.notify()
 
     # -- the loop side -------------------------------------------------------------------
 
@@ -224,22 +363,50 @@ class SandboxState:
         simulation plays (its frame clock), else ``idle_s`` s."""
         with self._wake:
             if not self._dirty and not self.closed:
-                self._wake.wait(frame_s if self.sim.playing else idle_s)
+                self._wake.wait(frame_s if self.sim.playing or self.view.tracers
+                                else idle_s)
 
     def take(self) -> Snapshot:
-        """A snapshot and the dirty layers, clearing them and the one-shot sim requests."""
+        """A snapshot and the dirty layers, clearing them and the one-shot requests."""
         with self._wake:
             snap = Snapshot(
                 scene=self.scene, view=self.view, dirty=frozenset(self._dirty),
                 selected=self.selected, inspect_index=self.inspect_index,
                 dragging=self.dragging, scene_version=self.scene_version,
-                sim=replace(self.sim), scene_key=self.scene_key,
+                sim=replace(self.sim), scene_key=self.scene_key, target=self.target,
+                camera_request=self.camera_request, inspect_kind=self.inspect_kind,
+                probe=self.probe, lesson=self.lesson, lesson_step=self.lesson_step,
+                message=self.message, message_seq=self.message_seq,
             )
             self._dirty.clear()
             self.sim.step_requests = 0
             self.sim.reset_requested = False
+            self.camera_request = None
             return snap
+
+    def resolve_inspect(self, index: int | None) -> None:
+        """The loop found the lesson's point to inspect (or none)."""
+        with self._wake:
+            self.inspect_kind = None
+            self.inspect_index = index
+            self._dirty.update(("inspect", "camera"))
+            self._wake.notify()
+
+    def close(self) -> None:
+        with self._wake:
+            self.closed = True
+            self._wake.notify_all()
 
     def has_dirty(self) -> bool:
         with self._lock:
             return bool(self._dirty)
+
+
+def _default_target(scene: Scene, selected: int | None) -> str | None:
+    """The object selected when a scene opens: the selected obstacle, else the goal."""
+    if selected is not None and 0 <= selected < len(scene.obstacles):
+        return f"obstacle:{selected}"
+    for name in ("goal", "human", "robot"):
+        if getattr(scene, name) is not None:
+            return name
+    return None

@@ -132,6 +132,13 @@ def _node_names(sb: Any) -> set[str]:
     return set(sb.loop.target.scene._handle_from_node_name)
 
 
+def title(stem: str) -> str:
+    """The scene list shows titles (scenes in lesson order), not file names."""
+    from qhcore.scene import resolve_scene
+
+    return resolve_scene(stem).name
+
+
 def choose(page: Any, handle: Any, option: str) -> None:
     """Pick an option of a viser dropdown with the mouse."""
     page.locator(f'[id="{handle._impl.uuid}"]').click(force=True)
@@ -144,7 +151,7 @@ def test_scene_dropdown_leaves_nothing_stale(tab: Any, ui: Any) -> None:
     _, page, sb = tab
     page.get_by_role("tab", name="Scene").click(force=True)
     default = sb.state.scene.name
-    choose(page, sb.gui.scene_select, "fig3_two_obstacles_kt1")
+    choose(page, sb.gui.scene_select, title("fig3_two_obstacles_kt1"))
     page.get_by_text("0.0025", exact=False).first.wait_for(timeout=60000)  # its description
     ui.wait_for(lambda: len(sb.loop.stats.critical) == 2 and not sb.state.has_dirty(),
                 what="fig3's field")
@@ -153,7 +160,7 @@ def test_scene_dropdown_leaves_nothing_stale(tab: Any, ui: Any) -> None:
     stale = {n for n in names if n.startswith(("/critical/p2", "/robot", "/objects/robot",
                                                 "/objects/human"))}
     assert not stale, stale
-    choose(page, sb.gui.scene_select, "fig4_holonomic_go_round")
+    choose(page, sb.gui.scene_select, title("fig4_holonomic_go_round"))
     ui.wait_for(lambda: sb.state.scene.name == default and not sb.state.has_dirty()
                 and "/robot" in _node_names(sb), what="the default scene again")
     ui.settle(page, 1.0)
@@ -170,10 +177,17 @@ def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
     ui.wait_for(lambda: abs(cam.look_at[1] + 0.2) < 1e-6 and abs(cam.position[2] - 3.2) < 1e-6,
                 what="the camera")
     ui.settle(page)
+    box = page.locator("canvas[data-engine]").bounding_box()
+    # only the selected object has a gizmo: select obstacle 1 with a click on it
+    node = sb.loop.object_nodes.handles["/objects/obstacle_1"]
+    page.mouse.click(*ui.project(cam, tuple(node.position), box))
+    ui.wait_for(lambda: sb.state.target == "obstacle:1"
+                and "obstacle:1" in sb.loop.gizmos.handles, what="obstacle 1 selected")
+    assert list(sb.loop.gizmos.handles) == ["obstacle:1"]
+    ui.settle(page)
     gizmo = sb.loop.gizmos.handles["obstacle:1"]
     scale = 0.12 * sb.state.scene.extent
     start = np.asarray(gizmo.position, dtype=float)
-    box = page.locator("canvas[data-engine]").bounding_box()
     grab = ui.project(cam, tuple(start + np.array([0.0, 0.6 * scale, 0.0])), box)
     before_xy = sb.state.scene.obstacles[1].position
     before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
@@ -231,7 +245,7 @@ def test_good_upload_then_back_to_the_static_scene(tab: Any, ui: Any, tmp_path: 
     select = page.locator(f'[id="{sb.gui.scene_select._impl.uuid}"]')
     ui.wait_for(lambda: select.input_value() == "upload: my_oval.toml",
                 what="the dropdown to name the upload")
-    choose(page, sb.gui.scene_select, "fig4_holonomic_go_round")
+    choose(page, sb.gui.scene_select, title("fig4_holonomic_go_round"))
     from qhcore.scene import resolve_scene
 
     fresh = resolve_scene("fig4_holonomic_go_round")  # (an earlier test dragged `default`)

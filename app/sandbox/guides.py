@@ -1,0 +1,137 @@
+"""What says what the view shows: the key (in the view's corner) and axes with ticks.
+
+The key's HTML (:func:`key_html`) names the surface quantity and its colour range with
+units, the critical-point markers by kind, and the streamlines' colours exactly as drawn
+(the black-red-yellow-white ramp over the 5th-95th percentile of the lines' speeds); the
+page mirrors it over the 3D view (:mod:`app.sandbox.page`). The axes (:func:`draw_axes`)
+run along the bounds' lower and left edges on the ground, with ticks at round values in
+scene units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from app.sandbox.surface import HeightMap, colormap, hot_colours
+from qhcore.scene import Scene
+
+__all__ = ["AxisNodes", "draw_axes", "key_html", "nice_ticks"]
+
+MARKERS = (("saddle", (230, 60, 60)), ("stable node", (40, 160, 255)),
+           ("trap (robot's view)", (230, 0, 230)), ("inside a body", (150, 150, 150)))
+"""Marker colours of the key (the same as app.sandbox.draw's)."""
+
+
+def nice_ticks(lo: float, hi: float, target: int = 5) -> NDArray[np.float64]:
+    """Round tick values (0.5, 1, 2, 2.5 or 5 times a power of ten apart, about ``target``
+    of them) inside ``[lo, hi]``.
+
+    >>> nice_ticks(-1.5, 1.5).tolist()
+    [-1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5]
+    >>> nice_ticks(-80, 80).tolist()
+    [-75.0, -50.0, -25.0, 0.0, 25.0, 50.0, 75.0]
+    """
+    span = hi - lo
+    if not span > 0:
+        return np.array([lo])
+    raw = span / max(target, 1)
+    mag = 10.0 ** math.floor(math.log10(raw))
+    step = min((m * mag for m in (0.5, 1, 2, 2.5, 5, 10)),
+               key=lambda st: abs(span / st - target))
+    first = math.ceil(lo / step - 1e-9) * step
+    ticks = np.arange(first, hi + 1e-9 * step, step)
+    return np.round(ticks / step) * step + 0.0
+
+
+def _gradient(colours: NDArray[np.uint8]) -> str:
+    stops = ",".join(f"rgb({r},{g},{b})" for r, g, b in colours.tolist())
+    return f"linear-gradient(to right,{stops})"
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.3g}".replace("e+0", "e").replace("e-0", "e-")
+
+
+MODE_TEXT = {"phi": ("Phi, the potential (v = -grad Phi)", "m^2/s"),
+             "log_speed": ("log10 |v|, the speed", "log10 m/s"),
+             "robot": ("log10 |v| of the field the robot follows", "log10 m/s")}
+
+
+def key_html(mode: str, hm: HeightMap, line_speeds: tuple[float, float] | None,
+             presentation: bool = False) -> str:
+    """The key as HTML (numbers and fixed words only: it is injected into the page)."""
+    what, unit = MODE_TEXT.get(mode, (mode, ""))
+    q = list(hm.quantiles) or [hm.lo, hm.hi]
+    ticks = [q[round(i * (len(q) - 1) / 4)] for i in range(5)]
+    t = np.linspace(0.0, 1.0, 9)
+    bar = _gradient(colormap(t))
+    size = "15px" if presentation else "12px"
+    spans = "".join(f"<span>{_fmt(v)}</span>" for v in ticks)
+    rows = [f'<div style="font-weight:600">Surface: {what}</div>',
+            f'<div style="height:10px;border-radius:3px;background:{bar}"></div>',
+            f'<div style="display:flex;justify-content:space-between;gap:6px">{spans}</div>',
+            f'<div style="opacity:0.75">colour and height, {unit}; clipped at the 2nd and '
+            "98th percentiles; black: inside a body</div>"]
+    if line_speeds is not None:
+        lo, hi = line_speeds
+        ramp = _gradient(hot_colours(t))
+        rows += ['<div style="font-weight:600;margin-top:4px">Streamlines: speed |v|, m/s'
+                 "</div>",
+                 f'<div style="height:8px;border-radius:3px;background:{ramp}"></div>',
+                 f'<div style="display:flex;justify-content:space-between"><span>{_fmt(lo)}'
+                 f"</span><span>{_fmt(hi)}</span></div>"]
+    dots = "".join(
+        f'<span style="white-space:nowrap;margin-right:8px"><span style="display:inline-block;'
+        f'width:9px;height:9px;border-radius:50%;background:rgb{c};margin-right:3px"></span>'
+        f"{name}</span>" for name, c in MARKERS)
+    rows.append(f'<div style="margin-top:4px">{dots}</div>')
+    return (f'<div class="qh-key-source" data-mode="{mode}" style="display:none;'
+            f'font-size:{size}">{"".join(rows)}</div>')
+
+
+@dataclass
+class AxisNodes:
+    frame: viser.FrameHandle | None = None
+    key: tuple[object, ...] | None = None
+    labels: list[viser.LabelHandle] = field(default_factory=list)
+
+
+def draw_axes(api: viser.SceneApi, nodes: AxisNodes, scene: Scene, font: float,
+              presentation: bool) -> None:
+    """x and y axes on the ground along the bounds' lower and left edges, ticks at round
+    values, labelled in scene units (m)."""
+    key = (scene.bounds, round(font, 2), presentation)
+    if nodes.frame is not None and key == nodes.key and not nodes.frame._impl.removed:
+        return
+    if nodes.frame is not None and not nodes.frame._impl.removed:
+        nodes.frame.remove()
+    nodes.key = key
+    (x0, y0), (x1, y1) = scene.bounds
+    ext = scene.extent
+    tick = 0.012 * ext
+    nodes.frame = api.add_frame("/axes", show_axes=False)
+    xt, yt = nice_ticks(x0, x1), nice_ticks(y0, y1)
+    segs = [[[x0, y0, 0.0], [x1, y0, 0.0]], [[x0, y0, 0.0], [x0, y1, 0.0]]]
+    segs += [[[x, y0, 0.0], [x, y0 - tick, 0.0]] for x in xt]
+    segs += [[[x0, y, 0.0], [x0 - tick, y, 0.0]] for y in yt]
+    api.add_line_segments("/axes/lines", np.asarray(segs, dtype=np.float32), (40, 40, 40),
+                          thickness=3.0 if presentation else 1.5, thickness_units="screen")
+    nodes.labels = []
+    small = 0.85 * font
+    for x in xt:
+        nodes.labels.append(api.add_label(f"/axes/x{len(nodes.labels)}", _fmt(float(x)),
+                                          position=(float(x), y0 - 1.8 * tick, 0.0),
+                                          anchor="top-center", font_screen_scale=small))
+    for y in yt:
+        nodes.labels.append(api.add_label(f"/axes/y{len(nodes.labels)}", _fmt(float(y)),
+                                          position=(x0 - 1.8 * tick, float(y), 0.0),
+                                          anchor="center-right", font_screen_scale=small))
+    nodes.labels.append(api.add_label("/axes/x_name", "x, m", position=(x1, y0 - 4 * tick, 0.0),
+                                      anchor="top-right", font_screen_scale=small))
+    nodes.labels.append(api.add_label("/axes/y_name", "y, m", position=(x0 - 4 * tick, y1, 0.0),
+                                      anchor="center-right", font_screen_scale=small))
