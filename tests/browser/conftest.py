@@ -166,3 +166,21 @@ def ui() -> SimpleNamespace:
         coloured_fraction=coloured_fraction, project=project, wait_for=wait_for,
         dismiss_notifications=dismiss_notifications,
     )
+
+
+REBIND_HOST = "rebind.test"
+"""A name the ``rebind_browser`` resolves to 127.0.0.1 (as a DNS-rebinding attacker's
+name would resolve once the attacker switched its DNS answer)."""
+
+
+@pytest.fixture(scope="module")
+def rebind_browser(browser: Any) -> Iterator[Any]:
+    """A second chromium (same Playwright, the standard args) in which ``rebind.test``
+    resolves to 127.0.0.1: a DNS-rebinding attacker's page, as the browser sees it."""
+    b = browser.browser_type.launch(
+        executable_path=str(CHROMIUM), headless=True,
+        args=[*CHROMIUM_ARGS, f"--host-resolver-rules=MAP {REBIND_HOST} 127.0.0.1"])
+    try:
+        yield b
+    finally:
+        b.close()
