@@ -42,8 +42,9 @@ FILL = 0.85
 def interest_box(scene: Scene, points: Iterable[tuple[float, float]] = (),
                  robot_xy: tuple[float, float] | None = None, margin: float = 0.12) -> Box:
     """The box round what matters in a scene (see the module docstring), grown by
-    ``margin`` of its size and kept inside the bounds; ``points`` are extra points to
-    include (critical points), ``robot_xy`` where the robot is now.
+    ``margin`` of its size, cut at the bounds (or at what reaches past them: a sensor
+    circle); ``points`` are extra points to include (critical points), ``robot_xy`` where
+    the robot is now.
 
     >>> from qhcore.scene import resolve_scene
     >>> (x0, y0), (x1, y1) = interest_box(resolve_scene("fig6_car_follows_human"))
@@ -81,8 +82,12 @@ def interest_box(scene: Scene, points: Iterable[tuple[float, float]] = (),
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     half_x = 0.5 * max(x1 - x0, least) + margin * size
     half_y = 0.5 * max(y1 - y0, least) + margin * size
-    x0, x1 = max(bx0, cx - half_x), min(bx1, cx + half_x)
-    y0, y1 = max(by0, cy - half_y), min(by1, cy + half_y)
+    # the bounds' edges cut the box (the surface ends there), but a sensor circle that
+    # reaches past them stays in view
+    x0 = max(min(bx0, min(xs)), cx - half_x)
+    x1 = min(max(bx1, max(xs)), cx + half_x)
+    y0 = max(min(by0, min(ys)), cy - half_y)
+    y1 = min(max(by1, max(ys)), cy + half_y)
     return (x0, y0), (x1, y1)
 
 

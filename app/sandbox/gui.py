@@ -64,6 +64,8 @@ class GuiHandles:
     tracers: viser.GuiCheckboxHandle
     probe: viser.GuiMarkdownHandle
     """Phi, v and |v| where the surface was last clicked."""
+    key: viser.GuiHtmlHandle
+    """The key's HTML, hidden here: the page shows it over the 3D view (app.sandbox.page)."""
     # the lesson box (shown when a lesson is open)
     lesson_folder: viser.GuiFolderHandle
     lesson_text: viser.GuiMarkdownHandle
@@ -167,6 +169,7 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
     tracers = gui.add_checkbox("Tracer particles", False,
                                hint="Particles flowing with the field shown")
     probe = gui.add_markdown("_Click the surface to probe Phi and v there._")
+    key = gui.add_html("")
     with gui.add_folder("Lesson", visible=False) as lesson_folder:
         lesson_text = gui.add_markdown("")
         lesson_nav = gui.add_button_group("Step", ("Back", "Next"))
@@ -232,7 +235,7 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
             )
     return GuiHandles(
         sim_buttons=sim_buttons, k_t=k_t, banner=banner, camera_buttons=camera_buttons,
-        presentation=presentation, tracers=tracers, probe=probe,
+        presentation=presentation, tracers=tracers, probe=probe, key=key,
         lesson_folder=lesson_folder, lesson_text=lesson_text, lesson_nav=lesson_nav,
         scene_select=scene_select, description=description, upload=upload,
         download=download, message=message, target_select=target_select, position=position,

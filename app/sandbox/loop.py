@@ -352,9 +352,9 @@ class SandboxLoop(threading.Thread):
         self.stats.label_visible = [lab.visible for lab in self.critical_nodes.labels]
         mode = snap.view.surface if snap.view.surface != "robot" or \
             snap.scene.robot is not None else "log_speed"
-        _set_content(self.gui.legend, legend_html(mode, res.height.quantiles) +
-                     key_html(mode, res.height, res.line_speeds if snap.view.show_streamlines
-                              else None, snap.view.presentation))
+        _set_content(self.gui.key, key_html(mode, res.height, res.line_speeds
+                                            if snap.view.show_streamlines else None,
+                                            snap.view.presentation))
 
     def _lift(self, snap: Snapshot, xy: np.ndarray) -> np.ndarray:
         """The lowest height a marker at ``xy`` may sit at: above the tops of the bodies it

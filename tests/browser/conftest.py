@@ -117,8 +117,17 @@ def settle(page: Any, seconds: float = 1.5) -> None:
 
 def dismiss_notifications(page: Any) -> None:
     """Hide the 'software WebGL rendering' notice (an artefact of headless chromium) so it
-    does not cover the canvas in pixel tests and the screenshot."""
-    page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+    does not cover the canvas in pixel tests and the screenshot; the sandbox's own
+    notifications (messages) stay."""
+    page.evaluate("""() => {
+      const hide = () => document.querySelectorAll('.mantine-Notification-root').forEach(n => {
+        if (/WebGL|software|hardware acceleration/i.test(n.textContent || '')) {
+          n.style.display = 'none';
+        }
+      });
+      hide();
+      new MutationObserver(hide).observe(document.body, {childList: true, subtree: true});
+    }""")
     page.wait_for_timeout(200)
 
 

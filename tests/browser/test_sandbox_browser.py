@@ -29,7 +29,9 @@ def tab(context: Any, make_server: Any, ui: Any) -> tuple[Any, Any, Any]:
 
 def slider_click(page: Any, handle: Any, fraction: float) -> None:
     """Click a viser slider's track at ``fraction`` of its width (a real mouse click)."""
-    box = page.locator(f'[id="{handle._impl.uuid}"]').bounding_box()
+    loc = page.locator(f'[id="{handle._impl.uuid}"]')
+    loc.scroll_into_view_if_needed()
+    box = loc.bounding_box()
     page.mouse.click(box["x"] + fraction * box["width"], box["y"] + box["height"] / 2)
 
 
@@ -72,7 +74,6 @@ def test_kt_slider_changes_field(tab: Any, ui: Any) -> None:
     before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
     k_t0 = sb.state.scene.field.k_t
     updates = sb.loop.stats.updates
-    page.get_by_role("tab", name="Field").click(force=True)
     slider_click(page, sb.gui.k_t, 0.1)  # near the left end: k_t about -4
     ui.wait_for(lambda: sb.state.scene.field.k_t != k_t0, what="k_t to change")
     _wait_drawn(ui, sb, updates)
@@ -218,15 +219,19 @@ def test_bad_upload_shows_error_and_keeps_scene(tab: Any, ui: Any, tmp_path: Pat
     bad = tmp_path / "broken.toml"
     bad.write_text('name = "x"\nbounds = [[0, 0], [1, 1]]\n[field]\nk_t = "fast"\n')
     page.locator('input[type="file"]').first.set_input_files(str(bad))
-    shown = page.get_by_text("broken.toml: field.k_t")  # the message as the page shows it
-    shown.wait_for(timeout=60000)
-    assert "Upload rejected" in shown.locator("xpath=..").inner_text()
+    # the message as a notification (visible from any tab), whole, and in the panel
+    note = page.locator(".mantine-Notification-description").get_by_text("broken.toml: field.k_t")
+    note.wait_for(timeout=60000)
+    assert note.inner_text().startswith("Upload rejected: broken.toml: field.k_t: ")
+    assert note.inner_text().endswith("the current scene is kept.")
+    assert page.get_by_test_id("floating-panel").get_by_text("broken.toml: field.k_t").count() \
+        or page.get_by_text("broken.toml: field.k_t").count() == 2
     assert sb.state.scene is scene_before
     # and an unparseable one
     worse = tmp_path / "worse.json"
     worse.write_text("{not json")
     page.locator('input[type="file"]').first.set_input_files(str(worse))
-    page.get_by_text("invalid JSON").wait_for(timeout=60000)
+    page.get_by_text("invalid JSON").first.wait_for(timeout=60000)
     assert sb.state.scene is scene_before
 
 
@@ -241,7 +246,7 @@ def test_good_upload_then_back_to_the_static_scene(tab: Any, ui: Any, tmp_path: 
                      "rankine_oval.toml").read_text())
     page.locator('input[type="file"]').first.set_input_files(str(good))
     ui.wait_for(lambda: sb.state.scene.name != default.name, what="the uploaded scene")
-    page.get_by_text("Loaded my_oval.toml").wait_for(timeout=60000)
+    page.get_by_text("Loaded my_oval.toml").first.wait_for(timeout=60000)
     select = page.locator(f'[id="{sb.gui.scene_select._impl.uuid}"]')
     ui.wait_for(lambda: select.input_value() == "upload: my_oval.toml",
                 what="the dropdown to name the upload")
@@ -258,11 +263,13 @@ def test_obstacle_editor_and_download(tab: Any, ui: Any) -> None:
     _, page, sb = tab
     page.get_by_role("tab", name="Scene").click(force=True)
     n = len(sb.state.scene.obstacles)
+    page.get_by_role("tab", name="Objects").click(force=True)
     page.get_by_role("button", name="Add obstacle").click(force=True)
     ui.wait_for(lambda: len(sb.state.scene.obstacles) == n + 1, what="the new obstacle")
     ui.wait_for(lambda: f"obstacle:{n}" in sb.loop.gizmos.handles, what="its gizmo")
     page.get_by_role("button", name="Remove selected").click(force=True)
     ui.wait_for(lambda: len(sb.state.scene.obstacles) == n, what="the removal")
+    page.get_by_role("tab", name="Scene").click(force=True)
     with page.expect_download(timeout=60000) as info:
         page.get_by_role("button", name="Download scene (.json)").click(force=True)
     download = info.value
@@ -321,12 +328,10 @@ def test_shared_mode_is_one_scene(small_context: Any, make_server: Any, ui: Any)
     page2, sb2 = ui.open_sandbox(small_context, srv)
     assert sb1 is sb2
     k_t0 = sb1.state.scene.field.k_t
-    page1.get_by_role("tab", name="Field").click(force=True)
-    slider_click(page1, sb1.gui.k_t, 0.9)
+    slider_click(page1, sb1.gui.k_t, 0.9)  # k_t is in the demo bar, above the tabs
     ui.wait_for(lambda: sb1.state.scene.field.k_t != k_t0, what="k_t to change")
     k_t1 = sb1.state.scene.field.k_t
     # tab 2 shows the new value in its own page
-    page2.get_by_role("tab", name="Field").click(force=True)
     thumb = page2.locator(f'[id="{sb1.gui.k_t._impl.uuid}"] [role="slider"]')
     ui.wait_for(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - k_t1) < 1e-6,
                 what="tab 2's slider to follow")

@@ -355,7 +355,7 @@ def test_uploaded_description_html_does_not_act(tab: Any, recorder: Recorder, ui
     wait_rendered(page, f"Payload {case}:")
     ui.settle(page, 1.5)  # an image would load, a frame run, a refresh fire meanwhile
     assert_nothing_acted(page, recorder, srv.url)
-    page.get_by_text(f"Loaded payload_{case}.toml.").wait_for()
+    page.get_by_text(f"Loaded payload_{case}.toml.").first.wait_for()
     check_payload(page, case, name, description)
 
 
