@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 
+from app.sandbox.camera import interest_box, overview_pose, top_pose
 from app.sandbox.gui import _set_field, _set_section
 from app.sandbox.interaction import move_target, target_position, targets
-from app.sandbox.camera import interest_box, overview_pose, top_pose
 from app.sandbox.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
 
