@@ -73,7 +73,7 @@ from scipy import ndimage
 from qhcore import human as hm
 from qhcore import robots as rb
 from qhcore.critical import KINDS, CriticalPoint, classify_many
-from qhcore.field import grid_points, inside_obstacles, velocity
+from qhcore.field import grid_points, human_band, inside_obstacles, velocity
 from qhcore.sim import World
 
 __all__ = [
@@ -86,7 +86,12 @@ __all__ = [
 THIN_FADE_FRACTION = 1e-3
 """A hard cut-off is analysed as a fade of this fraction of the range."""
 FloatArray = NDArray[np.float64]
-_STABLE = (KINDS.index("stable node"), KINDS.index("stable focus"))
+ComplexArray = NDArray[np.complex128]
+_CORRECTOR_ITERATIONS = 10
+"""Newton iterations of one continuation step of :meth:`SensedField.goal_node`."""
+_MIN_SCALE_STEP = 2.0**-20
+"""The smallest continuation step of :meth:`SensedField.goal_node` (in the obstacle scale):
+the node is lost when a step this small fails."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +120,68 @@ class SensedGrid:
     """(ny, nx) |v|, units/s."""
     inside: NDArray[np.bool_]
     """(ny, nx) True inside an obstacle body."""
+
+
+@dataclass(frozen=True, eq=False)
+class _HumanTerms:
+    """The human's constants for :meth:`SensedField._eval` (complex positions)."""
+
+    position: complex
+    velocity: complex
+    inner: float
+    """D_r, units."""
+    outer: float
+    """D_a, units."""
+    gain: float
+    k: float
+    q: float
+
+
+@dataclass(frozen=True, eq=False)
+class _Terms:
+    """A :class:`SensedField`'s constants for :meth:`SensedField._eval`, in complex
+    numbers z = x + i y."""
+
+    n: int
+    centres: ComplexArray
+    a: ComplexArray
+    """(N,) q_i + i k_t c_i: obstacle i adds a_i W_i / conj(z - o_i)."""
+    radii: FloatArray
+    n_square: int
+    square_idx: NDArray[np.intp]
+    circle_idx: NDArray[np.intp]
+    core: float
+    core2: float
+    rng: float
+    fade: float
+    human_fade: float
+    uniform: complex
+    goal: complex | None
+    harmonic: bool
+    k_g: float
+    k: float
+    human: _HumanTerms | None
+
+    @classmethod
+    def of(cls, sf: SensedField) -> _Terms:
+        f = sf.world.field
+        hp, hs = sf.world.human, sf.human
+        human = None
+        if hp is not None and hs is not None:
+            d_r, d_a = human_band(hp.follow_distance, hp.safety_distance)
+            human = _HumanTerms(
+                position=complex(hs.position[0], hs.position[1]),
+                velocity=complex(hs.velocity[0], hs.velocity[1]), inner=d_r, outer=d_a,
+                gain=hp.attraction_gain, k=hp.attraction_k, q=hp.repulsion)
+        return cls(
+            n=f.n_obstacles, centres=f.centres[:, 0] + 1j * f.centres[:, 1],
+            a=f.q + 1j * (f.k_t * f.circulation), radii=f.radii,
+            n_square=int(np.count_nonzero(f.square)), square_idx=np.flatnonzero(f.square),
+            circle_idx=np.flatnonzero(~f.square), core=f.core_radius, core2=f.core_radius**2,
+            rng=sf.sensor_range, fade=sf.fade, human_fade=sf.human_fade,
+            uniform=complex(*f.uniform),
+            goal=None if f.goal is None else complex(*f.goal),
+            harmonic=f.goal_model == "harmonic", k_g=f.k_g, k=f.k, human=human)
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,12 +218,19 @@ class SensedField:
 
     def analysed(self) -> SensedField:
         """The copy used for critical points: a hard cut-off becomes a thin fade."""
+        return self._analysed
+
+    @cached_property
+    def _analysed(self) -> SensedField:
         r = self.sensor_range
         if not math.isfinite(r):
             return self
         thin = THIN_FADE_FRACTION * r
-        return replace(self, fade=max(self.fade, thin),
-                       human_fade=thin if self.human is not None else 0.0)
+        fade = max(self.fade, thin)
+        human_fade = thin if self.human is not None else 0.0
+        if fade == self.fade and human_fade == self.human_fade:
+            return self
+        return replace(self, fade=fade, human_fade=human_fade)
 
     def obstacle_weight(self, p: ArrayLike, scale: float = 1.0) -> NDArray[np.floating]:
         """(..., N) sensor weights of the obstacles at points p (..., 2), times ``scale``."""
@@ -217,6 +291,14 @@ class SensedField:
         return max(x1 - x0, y1 - y0)
 
     @cached_property
+    def far_margin(self) -> float:
+        """How far beyond the circle round the bounds (units) :meth:`refine` follows a seed:
+        1 x extent. (Newton on a field that decays far away runs off for ever; over the
+        random scenes of the tests no seed that converged inside the bounds had gone 0.6 x
+        extent outside them.)"""
+        return self.extent
+
+    @cached_property
     def fd_step(self) -> float:
         """Finite-difference step, units: far below the grid and any fade band."""
         h = 1e-7 * self.extent
@@ -235,6 +317,216 @@ class SensedField:
         if self.human is not None:
             pts.append(self.human.position[None])
         return np.concatenate(pts, axis=0)
+
+    # ------------------------------------------------------------------ one-pass evaluation
+
+    @cached_property
+    def _terms(self) -> _Terms:
+        return _Terms.of(self)
+
+    def _eval(self, z: ComplexArray, scale: float = 1.0, *, obstacles: bool | None = None
+              ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray, ComplexArray]:
+        """The field and its Jacobian at points z (P,) (x + i y) in one pass, float64:
+        ``(w, alpha, beta, near, w_obs)``. w = v_x + i v_y; the Jacobian is the real-linear
+        map dz -> alpha dz + beta conj(dz) (Wirtinger derivatives: det J = |alpha|^2 -
+        |beta|^2, tr J = 2 Re alpha); ``near`` (P,): the distance to the nearest singular
+        point (obstacle centres only when obstacles are evaluated); ``w_obs`` (P,): the
+        obstacle terms at full scale (d w / d scale; zeros when not evaluated).
+        ``obstacles`` (default: scale != 0) evaluates the obstacle terms even at scale 0.
+
+        Obstacle i adds a_i W_i u_i with a_i = q_i + i k_t c_i, u_i = 1 / conj(d_i), d_i = z -
+        o_i and W_i the sensor weight of its surface distance (gradient G_i, complex): its
+        alpha is a_i u_i conj(G_i) / 2 and its beta a_i u_i (G_i / 2 - W_i u_i). The goal and
+        the human's terms are radial, -H(r) e: alpha = -H - H' r / 2, beta = -H' e^2 / 2 r.
+        Arrays are (N, P), obstacles first, so that the sums over obstacles add rows.
+        """
+        t = self._terms
+        n = z.shape[0]
+        w = np.full(n, t.uniform, dtype=np.complex128)
+        al = np.zeros(n, dtype=np.complex128)
+        be = np.zeros(n, dtype=np.complex128)
+        near = np.full(n, np.inf)
+        w_obs = np.zeros(n, dtype=np.complex128)
+        if obstacles is None:
+            obstacles = scale != 0.0
+        if t.n and obstacles:
+            d = z - t.centres[:, None]  # (N, P)
+            r = np.abs(d)
+            near = r.min(axis=0)
+            inv = r * r
+            np.maximum(inv, t.core2, out=inv)
+            np.reciprocal(inv, out=inv)
+            u = d * inv  # 1 / conj(d)
+            term = u * t.a[:, None]
+            if not math.isfinite(t.rng):
+                w_obs = term.sum(axis=0)
+                term *= u
+                b_obs = -term.sum(axis=0)
+                a_obs = None
+            else:
+                wgt, grad = self._sensor(d, r)
+                wt = term * wgt
+                w_obs = wt.sum(axis=0)
+                wt *= u
+                b_obs = -wt.sum(axis=0)
+                wt = term * grad
+                b_obs += 0.5 * wt.sum(axis=0)
+                np.conjugate(grad, out=grad)
+                grad *= term
+                a_obs = 0.5 * grad.sum(axis=0)
+            if scale != 0.0:
+                if scale == 1.0:
+                    w += w_obs
+                    if a_obs is not None:
+                        al += a_obs
+                    be += b_obs
+                else:
+                    w += scale * w_obs
+                    if a_obs is not None:
+                        al += scale * a_obs
+                    be += scale * b_obs
+        if t.goal is not None:
+            e = z - t.goal
+            r2 = np.abs(e)
+            if t.harmonic:
+                near = np.minimum(near, r2)
+                r2 *= r2
+                np.maximum(r2, t.core2, out=r2)
+                q = e / r2
+                w -= t.k_g * q
+                q *= q
+                q *= t.k_g
+                be += q
+            else:
+                r2 *= r2
+                _add_quasi(e, r2, t.k, t.k_g, w, al, be)
+        if t.human is not None:
+            hw, ha, hb, hr = self._human_terms(z)
+            near = np.minimum(near, hr)
+            w += hw
+            al += ha
+            be += hb
+        return w, al, be, near, w_obs
+
+    def _sensor(self, d: ComplexArray, r: FloatArray) -> tuple[FloatArray, ComplexArray]:
+        """Sensor weights W (N, P) of the obstacles at offsets d = z - o_i (N, P) with |d| = r,
+        and their gradients (complex; zero off the fade band)."""
+        t = self._terms
+        sd, grad = self._surface(d, r)
+        if t.fade <= 0:  # a hard cut-off: piecewise constant
+            return (sd <= t.rng).astype(np.float64), np.zeros(d.shape, dtype=np.complex128)
+        wgt, dw = _smoothstep(sd, t.rng, t.fade)
+        grad *= dw
+        return wgt, grad
+
+    def _surface(self, d: ComplexArray, r: FloatArray) -> tuple[FloatArray, ComplexArray]:
+        """Surface distances (N, P) (:func:`qhcore.field.surface_distance`) and their
+        gradients (complex, valid outside the bodies, where the fade band lies)."""
+        t = self._terms
+        if not t.n_square:
+            return _circle_surface(d, r, t.radii[:, None], t.core)
+        if t.n_square == t.n:
+            return _square_surface(d, t.radii[:, None], t.fade <= t.rng)
+        sd = np.empty(r.shape)
+        grad = np.empty(d.shape, dtype=np.complex128)
+        c, s = t.circle_idx, t.square_idx
+        sd[c], grad[c] = _circle_surface(d[c], r[c], t.radii[c, None], t.core)
+        sd[s], grad[s] = _square_surface(d[s], t.radii[s, None], t.fade <= t.rng)
+        return sd, grad
+
+    def _human_terms(self, z: ComplexArray
+                     ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray]:
+        """The human's terms (:meth:`_human`) at z (P,) with their Wirtinger derivatives, and
+        the distance to the human: ``(w, alpha, beta, r)``.
+
+        Both the following command (in range: -(f / r) e + v_h with f = A(r - D_a) -
+        q_h (1 / r - 1 / D_r)+ and A(rho) = k_h k_a rho g(k_a rho^2)) and the drive to
+        where the human was seen (out of range: -k_h k_a g(k_a r^2) e) need g(s) = (1 -
+        e^-s) / s and g'(s): one pass over both arguments."""
+        t = self._terms
+        hm_ = t.human
+        assert hm_ is not None
+        n = z.shape[0]
+        e = z - hm_.position
+        r = np.abs(e)
+        rf = np.maximum(r, 1e-9)
+        rho = rf - hm_.outer
+        np.maximum(rho, 0.0, out=rho)
+        s = np.empty(2 * n)
+        sf, sg = s[:n], s[n:]
+        np.multiply(rho, rho, out=sf)
+        np.multiply(r, r, out=sg)
+        s *= hm_.k
+        g, gp = _g_and_slope(s)
+        gf, gpf, gg, gpg = g[:n], gp[:n], g[n:], gp[n:]
+        c = hm_.gain * hm_.k
+        # Following: H = f / r, f' = A' + q_h / r^2 inside D_r; A' = c (g + 2 s g').
+        inv = np.reciprocal(rf)
+        hh = rho * gf
+        hh *= c
+        src = inv - 1.0 / hm_.inner
+        np.maximum(src, 0.0, out=src)
+        hh -= hm_.q * src
+        hh *= inv
+        df = sf * gpf
+        df *= 2.0
+        df += gf
+        df *= c
+        df[rho <= 0] = 0.0
+        inv *= inv
+        df += np.where(rf < hm_.inner, hm_.q * inv, 0.0)
+        e2 = e * e
+        fw = hh * e
+        np.subtract(hm_.velocity, fw, out=fw)
+        fa = hh + df
+        fa *= -0.5
+        fbr = df - hh
+        fbr *= inv
+        fbr *= -0.5
+        fb = fbr * e2
+        if not math.isfinite(t.rng):
+            return fw, fa.astype(np.complex128), fb, r
+        # Going to where it was last seen: -c g e, alpha = -c (g + s g'), beta = -c k g' e^2.
+        gw = (-c * gg) * e
+        ga = sg * gpg
+        ga += gg
+        ga *= -c
+        gb = (-c * hm_.k * gpg) * e2
+        if t.human_fade > 0:
+            wh, dwh = _smoothstep(r.copy(), t.rng, t.human_fade)
+            jump = fw - gw
+            gw += wh * jump
+            fa -= ga
+            fa *= wh
+            ga += fa
+            fb -= gb
+            fb *= wh
+            gb += fb
+            out_a = ga.astype(np.complex128)
+            # The weight's gradient dwh e / r (zero off the thin band).
+            band = np.flatnonzero(dwh)
+            if band.size:
+                grad = (dwh[band] / np.maximum(r[band], t.core)) * e[band]
+                half = 0.5 * jump[band]
+                out_a[band] += half * np.conj(grad)
+                gb[band] += half * grad
+            return gw, out_a, gb, r
+        seen = r <= t.rng
+        return (np.where(seen, fw, gw), np.where(seen, fa, ga).astype(np.complex128),
+                np.where(seen, fb, gb), r)
+
+    def velocity_jacobian(self, p: ArrayLike, *, obstacle_scale: float = 1.0
+                          ) -> tuple[FloatArray, FloatArray]:
+        """The command (..., 2) and its analytic Jacobian dv/dp (..., 2, 2) at points p
+        (..., 2), float64, in one pass (what the analysis iterates on; :meth:`jacobian` is
+        the central-difference one). The sensor weights are C1 in p, so this is exact
+        except on the edges of a fade band (and at a hard cut-off, where it leaves out the
+        jump)."""
+        pts = np.asarray(p, dtype=np.float64)
+        flat = pts.reshape(-1, 2)
+        w, al, be, _, _ = self._eval(flat[:, 0] + 1j * flat[:, 1], obstacle_scale)
+        v = np.stack((w.real, w.imag), axis=-1).reshape(pts.shape)
+        return v, _jacobian_matrix(al, be).reshape(*pts.shape[:-1], 2, 2)
 
     # ------------------------------------------------------------------ display grid
 
@@ -263,59 +555,62 @@ class SensedField:
         """Damped Newton from every seed (S, 2) at once: ``(points (S, 2), converged (S,),
         |v| (S,))``. A step is cut to 0.1 x extent and to half the distance to the
         nearest singular point; a step that does not lower |v| is halved. Converged means
-        |v| <= ``tol`` x :attr:`speed_scale`."""
+        |v| <= ``tol`` x :attr:`speed_scale`.
+
+        One evaluation per iteration (:meth:`_eval`: the field and its analytic Jacobian at
+        every live trial point); a seed leaves the loop as soon as it converges, stalls
+        (8 halvings in a row), or runs off beyond :attr:`far_margin` outside the bounds
+        (where the field only decays: it never comes back to a zero inside them)."""
         base = np.array(seeds, dtype=np.float64).reshape(-1, 2)
         n = base.shape[0]
         conv = np.zeros(n, bool)
         res = np.full(n, np.inf)
         if n == 0:
             return base, conv, res
-        sing = self.singular_points()
         target = tol * self.speed_scale
         max_step = 0.1 * self.extent
-        step = np.zeros_like(base)
+        min_step = 1e-15 * self.extent
+        (x0, y0), (x1, y1) = self.world.bounds
+        centre = complex(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        far = 0.5 * math.hypot(x1 - x0, y1 - y0) + self.far_margin
+        out = base[:, 0] + 1j * base[:, 1]
+        z = out.copy()
+        ids = np.arange(n)
+        step = np.zeros(n, dtype=np.complex128)
         best = np.full(n, np.inf)
         stall = np.zeros(n, np.int64)
-        live = np.arange(n)
         for _ in range(max_iter):
-            if live.size == 0:
+            if ids.size == 0:
                 break
-            trial = base[live] + step[live]
-            v = self.velocity(trial)
-            r = np.hypot(v[:, 0], v[:, 1])
-            better = r < best[live]  # False for NaN
-            idx = live[better]
-            base[idx] = trial[better]
-            best[idx] = r[better]
-            stall[idx] = 0
-            stall[live[~better]] += 1
-            step[live[~better]] *= 0.5
-            done = best[live] <= target
-            conv[live[done]] = True
-            if better.any():
-                # A new Newton step where the point improved.
-                p = base[idx]
-                jac = self.jacobian(p)
-                det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-                vb = v[better]
-                ok = np.abs(det) > 1e-300
-                sdet = np.where(ok, det, 1.0)
-                dx = -(jac[:, 1, 1] * vb[:, 0] - jac[:, 0, 1] * vb[:, 1]) / sdet
-                dy = -(-jac[:, 1, 0] * vb[:, 0] + jac[:, 0, 0] * vb[:, 1]) / sdet
-                d = np.stack((dx, dy), -1)
-                d[~ok] = 0.0
-                length = np.hypot(d[:, 0], d[:, 1])
-                lim = np.full(length.shape, max_step)
-                if sing.shape[0]:
-                    near = np.hypot(*(p[:, None, :] - sing[None]).transpose(2, 0, 1)).min(1)
-                    lim = np.minimum(lim, 0.5 * near)
-                d *= np.minimum(1.0, lim / np.maximum(length, 1e-300))[:, None]
-                step[idx] = d
-            keep = ~done & (stall[live] < 8) & np.isfinite(best[live])
-            keep &= np.abs(step[live]).max(axis=1) > 1e-15 * self.extent
-            live = live[keep]
-        res[:] = best
-        return base, conv, res
+            trial = z + step
+            w, al, be, near, _ = self._eval(trial)
+            r = np.abs(w)
+            better = r < best  # False for NaN
+            z = np.where(better, trial, z)
+            best = np.where(better, r, best)
+            stall += 1
+            stall[better] = 0
+            # The Newton step from the trial, cut to the limits; kept where it improved.
+            d = _newton_delta(w, al, be)
+            lim = np.minimum(0.5 * near, max_step)
+            lim /= np.maximum(np.abs(d), 1e-300)
+            np.minimum(lim, 1.0, out=lim)
+            d *= lim
+            step *= 0.5
+            step = np.where(better, d, step)
+            done = best <= target
+            keep = ~done & (stall < 8) & np.isfinite(best)
+            keep &= np.abs(step) > min_step
+            keep &= np.abs(z - centre) <= far
+            if not keep.all():
+                gone = ~keep
+                out[ids[gone]] = z[gone]
+                res[ids[gone]] = best[gone]
+                conv[ids[gone]] = done[gone]
+                ids, z, step, best, stall = ids[keep], z[keep], step[keep], best[keep], stall[keep]
+        out[ids] = z
+        res[ids] = best
+        return np.stack((out.real, out.imag), axis=-1), conv, res
 
     def _seeds(self, grid: int) -> FloatArray:
         (x0, y0), (x1, y1) = self.world.bounds
@@ -396,9 +691,16 @@ class SensedField:
             return []
         order = np.argsort(res)
         pts, res = pts[order], res[order]
-        close = np.hypot(*(pts[:, None, :] - pts[None]).transpose(2, 0, 1)) < 1e-6 * self.extent
-        dup = np.triu(close, 1).any(axis=0)
-        pts, res = pts[~dup], res[~dup]
+        # Merge: each point, best residual first, takes every later one within 1e-6 x extent
+        # (one pass per distinct point).
+        keep: list[int] = []
+        rest = np.arange(pts.shape[0])
+        zc = pts[:, 0] + 1j * pts[:, 1]
+        while rest.size:
+            i = int(rest[0])
+            keep.append(i)
+            rest = rest[np.abs(zc[rest] - zc[i]) >= 1e-6 * self.extent]
+        pts, res = pts[keep], res[keep]
         jacs = sf.jacobian(pts)
         kinds, eigs = classify_many(jacs)
         inside = inside_obstacles(self.world.field, pts)
@@ -417,17 +719,63 @@ class SensedField:
         obstacle terms are scaled from 0 to 1 (see the module docstring). In human runs
         the human is the goal: the node of the human's terms alone (a walking human's
         resting point ahead of it). None for a harmonic goal or none, a standing human (a
-        ring of rest points) and when the node is lost on the way."""
+        ring of rest points) and when the node is lost on the way.
+
+        Predictor-corrector continuation in the scale s: a tangent step dp/ds = -J^-1
+        dv/ds, then Newton at the new s; a step whose Newton does not contract, converges
+        to an unstable point or moves more than 0.1 x extent is halved, and the node is lost
+        when even a step of ``1 / steps`` fails. Steps start at 8 / steps and double
+        (up to that) after easy corrections."""
         sf = self.analysed()
         target = 1e-12 * sf.speed_scale
         p = sf._goal_only_zero(target)
         if p is None:
             return None
-        for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
-            p = sf._newton_at(p, float(s), target)
-            if p is None:
+        z = np.array([complex(p[0], p[1])])
+        _, al, be, _, w_obs = sf._eval(z, 0.0, obstacles=True)
+        ds_max = min(1.0, 8.0 / steps)
+        ds, s = ds_max, 0.0
+        while s < 1.0:
+            h = min(ds, 1.0 - s)
+            step = sf._continue(z, al, be, w_obs, s + h, h, target)
+            if step is None:
+                ds = 0.5 * h
+                if ds < _MIN_SCALE_STEP:
+                    return None
+                continue
+            z, al, be, w_obs, iters = step
+            s += h
+            if iters <= 2:
+                ds = min(2.0 * h, ds_max)
+        return np.array([z[0].real, z[0].imag])
+
+    def _continue(self, z: ComplexArray, al: ComplexArray, be: ComplexArray,
+                  w_obs: ComplexArray, s: float, h: float, target: float
+                  ) -> tuple[ComplexArray, ComplexArray, ComplexArray, ComplexArray,
+                             int] | None:
+        """One continuation step to scale s (h after the point z (1,), whose Jacobian and
+        obstacle terms are al, be and w_obs): the converged point with its own, and the
+        Newton iterations it took; None when the step fails."""
+        zk = z + h * _newton_delta(w_obs, al, be)  # the tangent predictor: J dz = -dv/ds ds
+        last = math.inf
+        floor = 1e-10 * self.extent
+        for k in range(_CORRECTOR_ITERATIONS + 1):
+            w, al_k, be_k, _, wo = self._eval(zk, s, obstacles=True)
+            if float(np.abs(w[0])) <= target:
+                if _stable(al_k[0], be_k[0]):
+                    return zk, al_k, be_k, wo, k
                 return None
-        return p
+            if k == _CORRECTOR_ITERATIONS:
+                return None
+            d = _newton_delta(w, al_k, be_k)
+            size = float(np.abs(d[0]))
+            if not math.isfinite(size) or (size > 0.5 * last and size > floor):
+                return None
+            last = size
+            zk = zk + d
+            if float(np.abs(zk[0] - z[0])) > 0.1 * self.extent:
+                return None
+        return None
 
     def _goal_only_zero(self, target: float) -> FloatArray | None:
         """The stable zero of the field without obstacles, or None."""
@@ -448,31 +796,20 @@ class SensedField:
             return goal
         return self._newton_at(goal, 0.0, target)
 
-    def _scaled_jacobian(self, p: FloatArray, s: float) -> FloatArray:
-        h = self.fd_step
-        e = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
-        v = self.velocity(p + e, obstacle_scale=s)
-        return np.stack(((v[0] - v[1]) / (2 * h), (v[2] - v[3]) / (2 * h)), axis=-1)
-
     def _newton_at(self, p: FloatArray, s: float, target: float) -> FloatArray | None:
         """Newton on the field with obstacle terms scaled by s, from p; None when it does
         not converge to a stable point within 0.1 x extent."""
-        start = p
+        start = complex(p[0], p[1])
+        z = np.array([start])
         for _ in range(30):
-            v = self.velocity(p, obstacle_scale=s)
-            if float(np.hypot(*v)) <= target:
-                jac = self._scaled_jacobian(p, s)
-                tr, det = np.trace(jac), np.linalg.det(jac)
-                return p if (tr < 0 and det > 0) else None
-            jac = self._scaled_jacobian(p, s)
-            try:
-                d = -np.linalg.solve(jac, v)
-            except np.linalg.LinAlgError:
+            w, al, be, _, _ = self._eval(z, s)
+            if float(np.abs(w[0])) <= target:
+                return np.array([z[0].real, z[0].imag]) if _stable(al[0], be[0]) else None
+            d = _newton_delta(w, al, be)
+            if not np.isfinite(d[0]) or d[0] == 0:
                 return None
-            if not np.all(np.isfinite(d)):
-                return None
-            p = p + d
-            if float(np.hypot(*(p - start))) > 0.1 * self.extent:
+            z = z + d
+            if abs(z[0] - start) > 0.1 * self.extent:
                 return None
         return None
 
@@ -488,3 +825,129 @@ class SensedField:
             kinds, _ = classify_many(sf.jacobian(pts[conv]))
             code[conv] = [KINDS.index(k) for k in kinds]
         return pts, conv, code
+
+
+
+def _newton_delta(w: ComplexArray, al: ComplexArray, be: ComplexArray) -> ComplexArray:
+    """The Newton step d with J d = -v, J the real-linear map dz -> al dz + be conj(dz):
+    d = (be conj(w) - conj(al) w) / det J, det J = |al|^2 - |be|^2 (0 where det J is 0)."""
+    det = np.abs(al)
+    det *= det
+    b2 = np.abs(be)
+    b2 *= b2
+    det -= b2
+    d = np.conj(w)
+    d *= be
+    num = np.conj(al)
+    num *= w
+    d -= num
+    d /= np.where(np.abs(det) > 1e-300, det, np.inf)
+    return d
+
+
+def _jacobian_matrix(al: ComplexArray, be: ComplexArray) -> FloatArray:
+    """(..., 2, 2) real Jacobians of dz -> al dz + be conj(dz)."""
+    jac = np.empty((*al.shape, 2, 2))
+    s, t = al + be, al - be
+    jac[..., 0, 0] = s.real
+    jac[..., 1, 0] = s.imag
+    jac[..., 0, 1] = -t.imag
+    jac[..., 1, 1] = t.real
+    return jac
+
+
+def _g_and_slope(s: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """g(s) = (1 - e^-s) / s (g(0) = 1) and g'(s) for s >= 0 (floored in place at a tiny
+    value, where expm1 is exact); g' = (e^-s - g) / s, = -1/2 + s/3 - s^2/8 for small s
+    (no cancellation)."""
+    np.maximum(s, 1e-300, out=s)
+    em1 = np.negative(s)
+    np.expm1(em1, out=em1)
+    g = em1 / s
+    np.negative(g, out=g)
+    gp = em1
+    gp += 1.0
+    gp -= g
+    gp /= s
+    small = s < 1e-4
+    if small.any():
+        ss = s[small]
+        gp[small] = -0.5 + ss * (1.0 / 3.0 - 0.125 * ss)
+    return g, gp
+
+
+def _add_quasi(e: ComplexArray, r2: FloatArray, k: float, gain: float, w: ComplexArray,
+               al: ComplexArray, be: ComplexArray) -> None:
+    """Add the quasi-harmonic pull -gain h(r^2) e, h = (1 - exp(-k r^2)) / r^2 = k g(s),
+    s = k r^2 (:func:`_g_and_slope`), towards the centre at e = 0 (e = z - centre, r2 =
+    |e|^2, overwritten), and its Wirtinger derivatives alpha = -gain k (g + s g') and
+    beta = -gain k^2 g' e^2, to w, al and be in place."""
+    s = r2
+    s *= k
+    g, gp = _g_and_slope(s)
+    c = -gain * k
+    w += (c * g) * e
+    s *= gp
+    s += g
+    s *= c
+    al += s
+    gp *= c * k
+    e2 = e * e
+    e2 *= gp
+    be += e2
+
+
+def _smoothstep(d: FloatArray, rng: float, fade: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`qhcore.robots.sensor_weight` of distances d (fade > 0; d is overwritten) and
+    its derivative d w / d d (zero outside the fade band: s (1 - s) vanishes where s is
+    clipped). w = 3 s^2 - 2 s^3 = s^2 + 2 s (s - s^2)."""
+    s = np.subtract(rng, d, out=d)
+    s /= fade
+    np.maximum(s, 0.0, out=s)
+    np.minimum(s, 1.0, out=s)
+    s2 = s * s
+    t = s - s2
+    w = s * t
+    w *= 2.0
+    w += s2
+    t *= -6.0 / fade
+    return w, t
+
+
+def _circle_surface(d: ComplexArray, r: FloatArray, radii: FloatArray, core: float
+                    ) -> tuple[FloatArray, ComplexArray]:
+    """Surface distances r - radius of circles at offsets d (|d| = r) and their gradients."""
+    inv = np.maximum(r, core)
+    np.reciprocal(inv, out=inv)
+    return r - radii, d * inv
+
+
+def _square_surface(d: ComplexArray, radii: FloatArray, outside_only: bool
+                    ) -> tuple[FloatArray, ComplexArray]:
+    """Surface distances of axis-aligned squares (half sides ``radii``) at offsets d from
+    their centres, and their gradients outside the bodies (zero inside). The real and
+    imaginary parts are worked on together, as a float view (..., 2 P). ``outside_only``:
+    distances inside a body are returned as 0 instead of negative (for weights that are 1
+    from the range minus the fade inwards, which then includes the body)."""
+    dv = d.view(np.float64)
+    ad = np.abs(dv)  # |dx|, |dy| interleaved
+    o = ad - radii
+    np.maximum(o, 0.0, out=o)  # ox, oy
+    np.copysign(o, dv, out=o)
+    grad = o.view(np.complex128)  # (+-ox) + i (+-oy): the outward direction
+    dist = np.abs(grad)
+    inv = np.maximum(dist, 1e-300)
+    np.reciprocal(inv, out=inv)
+    grad *= inv
+    if outside_only:
+        return dist, grad
+    sd = np.maximum(ad[..., 0::2], ad[..., 1::2])
+    sd -= radii
+    np.minimum(sd, 0.0, out=sd)
+    sd += dist
+    return sd, grad
+
+
+def _stable(al: complex, be: complex) -> bool:
+    """tr J < 0 and det J > 0 for dz -> al dz + be conj(dz)."""
+    return bool(al.real < 0 and abs(al) ** 2 - abs(be) ** 2 > 0)
