@@ -27,17 +27,29 @@ where its pull balances its velocity (the matching term), found the same way.
 Critical points (:meth:`SensedField.critical_points`): seeded from the sign changes and the
 local minima of |v| on a grid, rings round the singular centres (obstacles, the human,
 a harmonic goal), the goal, and points along the edge of the range of each obstacle;
-refined by damped Newton on a central-difference Jacobian, all seeds at once; merged;
-classified by :func:`qhcore.critical.classify_many`. Stable nodes and stable foci other
-than the goal's own node (the human's, in human runs) are flagged ``trap``.
+refined by damped Newton, all seeds at once; merged; classified by
+:func:`qhcore.critical.classify_many` on the central-difference Jacobian
+(:meth:`SensedField.jacobian`). Stable nodes and stable foci other than the goal's own node
+(the human's, in human runs) are flagged ``trap``.
+
+Newton iterates on the field and its analytic Jacobian evaluated together
+(:meth:`SensedField.velocity_jacobian`): in complex numbers z = x + i y each term is a
+real-linear map dz -> alpha dz + beta conj(dz) of the step, and the sensor weights are C1
+in p, so obstacle i's term a_i W_i / conj(z - o_i) (a_i = q_i + i k_t c_i) contributes
+a_i W_i d(1 / conj(z - o_i)) plus a_i / conj(z - o_i) times W_i's gradient, which is
+non-zero only in its fade band. The cost of the analysis is in the number of array
+operations, not their length, so an iteration is one evaluation of every live seed, and a
+seed leaves as soon as it converges, stalls or runs off far outside the bounds.
 
 The goal's own node (:meth:`SensedField.goal_node`) is found by continuation: the zero of
-the goal-only field (the goal, and the uniform flow if any) is followed by Newton steps
-as the obstacle terms are scaled from 0 to 1 (``obstacle_weight = s * w``). If it
-survives to s = 1 the point it reaches is the goal's node, shifted by the obstacles; if
-it is lost on the way (it meets a saddle and both vanish: the fold DESIGN.md describes
-near k_t = 0.63 with every obstacle sensed) the goal has no node and every stable point is
-a trap. A harmonic goal is a singular sink, never shifted: it has no node to continue.
+the goal-only field (the goal, and the uniform flow if any) is followed as the obstacle
+terms are scaled from 0 to 1 (``obstacle_weight = s * w``), by predictor-corrector steps
+(a tangent step, then Newton) whose length adapts: halved where Newton does not contract,
+doubled after easy steps. If it survives to s = 1 the point it reaches is the goal's
+node, shifted by the obstacles; if it is lost on the way (it meets a saddle and both
+vanish: the fold DESIGN.md describes near k_t = 0.63 with every obstacle sensed; or it
+turns unstable) the goal has no node and every stable point is a trap. A harmonic goal is
+a singular sink, never shifted: it has no node to continue.
 
 A hard cut-off (``sensor_fade = 0``) makes the field jump at the range, and a robot there
 chatters: the command points inwards on one side and outwards on the other. For the
@@ -89,6 +101,8 @@ FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 _CORRECTOR_ITERATIONS = 10
 """Newton iterations of one continuation step of :meth:`SensedField.goal_node`."""
+_DENSE_PAIRS = 2048
+"""Obstacle-point pairs up to which the sensor weights are worked out for every pair."""
 _MIN_SCALE_STEP = 2.0**-20
 """The smallest continuation step of :meth:`SensedField.goal_node` (in the obstacle scale):
 the node is lost when a step this small fails."""
@@ -140,16 +154,22 @@ class _HumanTerms:
 @dataclass(frozen=True, eq=False)
 class _Terms:
     """A :class:`SensedField`'s constants for :meth:`SensedField._eval`, in complex
-    numbers z = x + i y."""
+    numbers z = x + i y; (N, 1) columns broadcast against (N, P) obstacle-by-point arrays."""
 
     n: int
     centres: ComplexArray
+    """(N, 1) obstacle centres."""
     a: ComplexArray
     """(N,) q_i + i k_t c_i: obstacle i adds a_i W_i / conj(z - o_i)."""
     radii: FloatArray
+    square: NDArray[np.bool_]
     n_square: int
-    square_idx: NDArray[np.intp]
-    circle_idx: NDArray[np.intp]
+    inner: FloatArray
+    """(N, 1) centre distances up to which the sensor weight is surely 1 (R - fade + radius:
+    the surface is at most ``radius`` from the centre)."""
+    outer: FloatArray
+    """(N, 1) centre distances from which it is surely 0 (R + radius, times sqrt 2 for a
+    square's corners)."""
     core: float
     core2: float
     rng: float
@@ -173,13 +193,15 @@ class _Terms:
                 position=complex(hs.position[0], hs.position[1]),
                 velocity=complex(hs.velocity[0], hs.velocity[1]), inner=d_r, outer=d_a,
                 gain=hp.attraction_gain, k=hp.attraction_k, q=hp.repulsion)
+        rng, fade = sf.sensor_range, sf.fade
+        reach = np.where(f.square, math.sqrt(2.0), 1.0) * f.radii
         return cls(
-            n=f.n_obstacles, centres=f.centres[:, 0] + 1j * f.centres[:, 1],
-            a=f.q + 1j * (f.k_t * f.circulation), radii=f.radii,
-            n_square=int(np.count_nonzero(f.square)), square_idx=np.flatnonzero(f.square),
-            circle_idx=np.flatnonzero(~f.square), core=f.core_radius, core2=f.core_radius**2,
-            rng=sf.sensor_range, fade=sf.fade, human_fade=sf.human_fade,
-            uniform=complex(*f.uniform),
+            n=f.n_obstacles, centres=(f.centres[:, 0] + 1j * f.centres[:, 1])[:, None],
+            a=f.q + 1j * (f.k_t * f.circulation), radii=f.radii, square=f.square,
+            n_square=int(np.count_nonzero(f.square)),
+            inner=(rng - max(fade, 0.0) + f.radii)[:, None], outer=(rng + reach)[:, None],
+            core=f.core_radius, core2=f.core_radius**2, rng=rng, fade=fade,
+            human_fade=sf.human_fade, uniform=complex(*f.uniform),
             goal=None if f.goal is None else complex(*f.goal),
             harmonic=f.goal_model == "harmonic", k_g=f.k_g, k=f.k, human=human)
 
@@ -292,10 +314,11 @@ class SensedField:
 
     @cached_property
     def far_margin(self) -> float:
-        """How far beyond the circle round the bounds (units) :meth:`refine` follows a seed:
-        1 x extent. (Newton on a field that decays far away runs off for ever; over the
-        random scenes of the tests no seed that converged inside the bounds had gone 0.6 x
-        extent outside them.)"""
+        """How far beyond the circle through the corners of the bounds (units)
+        :meth:`refine` follows a seed: 1 x extent. (Newton on a field that decays far away
+        runs off for ever, 0.1 x extent a step; over 138 shipped and random scenes, the
+        farthest a seed that converged inside the bounds had been outside them was
+        0.57 x extent.)"""
         return self.extent
 
     @cached_property
@@ -338,7 +361,8 @@ class SensedField:
         o_i and W_i the sensor weight of its surface distance (gradient G_i, complex): its
         alpha is a_i u_i conj(G_i) / 2 and its beta a_i u_i (G_i / 2 - W_i u_i). The goal and
         the human's terms are radial, -H(r) e: alpha = -H - H' r / 2, beta = -H' e^2 / 2 r.
-        Arrays are (N, P), obstacles first, so that the sums over obstacles add rows.
+        Obstacle arrays are (N, P), so that the sums over the obstacles add rows; G is non-zero
+        only in the fade bands, and only those pairs are worked on.
         """
         t = self._terms
         n = z.shape[0]
@@ -350,41 +374,53 @@ class SensedField:
         if obstacles is None:
             obstacles = scale != 0.0
         if t.n and obstacles:
-            d = z - t.centres[:, None]  # (N, P)
+            d = z - t.centres  # (N, P)
             r = np.abs(d)
-            near = r.min(axis=0)
-            inv = r * r
-            np.maximum(inv, t.core2, out=inv)
-            np.reciprocal(inv, out=inv)
-            u = d * inv  # 1 / conj(d)
-            term = u * t.a[:, None]
-            if not math.isfinite(t.rng):
-                w_obs = term.sum(axis=0)
-                term *= u
-                b_obs = -term.sum(axis=0)
-                a_obs = None
-            else:
-                wgt, grad = self._sensor(d, r)
-                wt = term * wgt
-                w_obs = wt.sum(axis=0)
-                wt *= u
-                b_obs = -wt.sum(axis=0)
-                wt = term * grad
-                b_obs += 0.5 * wt.sum(axis=0)
-                np.conjugate(grad, out=grad)
-                grad *= term
-                a_obs = 0.5 * grad.sum(axis=0)
+            near = np.minimum.reduce(r, axis=0)
+            wgt, band = self._sensor(d, r) if math.isfinite(t.rng) else (None, None)
+            # In place (the big arrays): r becomes 1 / |d|^2, d becomes u = 1 / conj(d).
+            r *= r
+            np.maximum(r, t.core2, out=r)
+            np.reciprocal(r, out=r)
+            d *= r
+            term = d * t.a[:, None]
+            a_obs = None
+            if band is not None:
+                # a_i u_i conj(G_i) / 2 and a_i u_i G_i / 2, summed over i.
+                idx, grad = band
+                if idx is None:
+                    y = np.conj(grad)
+                    y *= term
+                    a_obs = 0.5 * np.add.reduce(y, axis=0)
+                    grad *= term
+                    b_band = 0.5 * np.add.reduce(grad, axis=0)
+                else:  # over the band pairs (i, j) only
+                    col = idx % n
+                    ta = term.ravel()[idx]
+                    y = ta * np.conj(grad)
+                    ta *= grad
+                    a_obs = 0.5 * (np.bincount(col, y.real, n) + 1j * np.bincount(col, y.imag, n))
+                    b_band = 0.5 * (np.bincount(col, ta.real, n)
+                                    + 1j * np.bincount(col, ta.imag, n))
+            # sum a_i W_i u_i and -sum a_i W_i u_i^2 (reductions over the obstacles, not
+            # BLAS products, which would start threads).
+            if wgt is not None:
+                term *= wgt
+            w_obs = np.add.reduce(term, axis=0)
+            term *= d
+            b_obs = np.add.reduce(term, axis=0)
+            np.negative(b_obs, out=b_obs)
+            if band is not None:
+                b_obs += b_band
+            if scale != 1.0:
+                b_obs *= scale
+                if a_obs is not None:
+                    a_obs *= scale
             if scale != 0.0:
-                if scale == 1.0:
-                    w += w_obs
-                    if a_obs is not None:
-                        al += a_obs
-                    be += b_obs
-                else:
-                    w += scale * w_obs
-                    if a_obs is not None:
-                        al += scale * a_obs
-                    be += scale * b_obs
+                w += w_obs if scale == 1.0 else scale * w_obs
+                if a_obs is not None:
+                    al += a_obs
+                be += b_obs
         if t.goal is not None:
             e = z - t.goal
             r2 = np.abs(e)
@@ -401,48 +437,68 @@ class SensedField:
                 r2 *= r2
                 _add_quasi(e, r2, t.k, t.k_g, w, al, be)
         if t.human is not None:
-            hw, ha, hb, hr = self._human_terms(z)
-            near = np.minimum(near, hr)
-            w += hw
-            al += ha
-            be += hb
+            near = np.minimum(near, self._add_human(z, w, al, be))
         return w, al, be, near, w_obs
 
-    def _sensor(self, d: ComplexArray, r: FloatArray) -> tuple[FloatArray, ComplexArray]:
-        """Sensor weights W (N, P) of the obstacles at offsets d = z - o_i (N, P) with |d| = r,
-        and their gradients (complex; zero off the fade band)."""
-        t = self._terms
-        sd, grad = self._surface(d, r)
-        if t.fade <= 0:  # a hard cut-off: piecewise constant
-            return (sd <= t.rng).astype(np.float64), np.zeros(d.shape, dtype=np.complex128)
-        wgt, dw = _smoothstep(sd, t.rng, t.fade)
-        grad *= dw
-        return wgt, grad
+    def _sensor(self, d: ComplexArray, r: FloatArray
+                ) -> tuple[FloatArray, tuple[NDArray[np.intp] | None, ComplexArray] | None]:
+        """Sensor weights W (N, P) of the obstacles at offsets d = z - o_i (N, P), |d| = r,
+        and their gradients where not zero: ``(W, (flat indices, G) or None)``; the indices
+        are None when G is given for every pair (N, P).
 
-    def _surface(self, d: ComplexArray, r: FloatArray) -> tuple[FloatArray, ComplexArray]:
-        """Surface distances (N, P) (:func:`qhcore.field.surface_distance`) and their
+        Few pairs (up to ``_DENSE_PAIRS``) are worked on all together (fewer operations);
+        of many, only those whose centre distance does not put them surely inside the range
+        minus the fade (W = 1) or surely out of range (W = 0)."""
+        t = self._terms
+        idx = None
+        if r.size <= _DENSE_PAIRS:
+            sd, grad = self._surface(d, r, t.radii[:, None], t.square[:, None])
+            wgt = None
+        else:
+            wgt = (r <= t.inner).astype(np.float64)
+            idx = np.flatnonzero((r > t.inner) & (r < t.outer))
+            if idx.size == 0:
+                return wgt, None
+            obs = idx // r.shape[1]
+            sd, grad = self._surface(d.ravel()[idx], r.ravel()[idx], t.radii[obs],
+                                     t.square[obs])
+        if t.fade <= 0:  # a hard cut-off: piecewise constant
+            inside = (sd <= t.rng).astype(np.float64)
+            if wgt is None:
+                return inside, None
+            wgt.ravel()[idx] = inside
+            return wgt, None
+        wb, dw = _smoothstep(sd, t.rng, t.fade)
+        grad *= dw
+        if wgt is None:
+            return wb, (None, grad)
+        wgt.ravel()[idx] = wb
+        return wgt, (idx, grad)
+
+    def _surface(self, d: ComplexArray, r: FloatArray, radii: FloatArray,
+                 square: NDArray[np.bool_]) -> tuple[FloatArray, ComplexArray]:
+        """Surface distances (:func:`qhcore.field.surface_distance`) at offsets d (|d| = r)
+        from the centres of bodies with ``radii`` and ``square`` (broadcast), and their
         gradients (complex, valid outside the bodies, where the fade band lies)."""
         t = self._terms
         if not t.n_square:
-            return _circle_surface(d, r, t.radii[:, None], t.core)
+            return _circle_surface(d, r, radii, t.core)
         if t.n_square == t.n:
-            return _square_surface(d, t.radii[:, None], t.fade <= t.rng)
-        sd = np.empty(r.shape)
-        grad = np.empty(d.shape, dtype=np.complex128)
-        c, s = t.circle_idx, t.square_idx
-        sd[c], grad[c] = _circle_surface(d[c], r[c], t.radii[c, None], t.core)
-        sd[s], grad[s] = _square_surface(d[s], t.radii[s, None], t.fade <= t.rng)
-        return sd, grad
+            return _square_surface(d, radii, t.fade <= t.rng)
+        sd, grad = _circle_surface(d, r, radii, t.core)
+        sd2, grad2 = _square_surface(d, radii, t.fade <= t.rng)
+        return np.where(square, sd2, sd), np.where(square, grad2, grad)
 
-    def _human_terms(self, z: ComplexArray
-                     ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray]:
-        """The human's terms (:meth:`_human`) at z (P,) with their Wirtinger derivatives, and
-        the distance to the human: ``(w, alpha, beta, r)``.
+    def _add_human(self, z: ComplexArray, w: ComplexArray, al: ComplexArray,
+                   be: ComplexArray) -> FloatArray:
+        """Add the human's terms (:meth:`_human`) at z (P,) and their Wirtinger derivatives
+        to w, al and be in place; returns the distances to the human.
 
-        Both the following command (in range: -(f / r) e + v_h with f = A(r - D_a) -
-        q_h (1 / r - 1 / D_r)+ and A(rho) = k_h k_a rho g(k_a rho^2)) and the drive to
-        where the human was seen (out of range: -k_h k_a g(k_a r^2) e) need g(s) = (1 -
-        e^-s) / s and g'(s): one pass over both arguments."""
+        In range the robot follows, -(f / r) e + v_h with f = A(r - D_a) - q_h (1 / r -
+        1 / D_r)+ and A(rho) = k_h k_a rho g(k_a rho^2); out of range it drives to where the
+        human was seen, -k_h k_a g(k_a r^2) e (g(s) = (1 - e^-s) / s; both arguments in one
+        pass). With the range's weight W(r) the command is -H(r) e + W v_h, H = H_g + W (H_f
+        - H_g): one radial term, plus v_h times W's gradient."""
         t = self._terms
         hm_ = t.human
         assert hm_ is not None
@@ -460,60 +516,67 @@ class SensedField:
         g, gp = _g_and_slope(s)
         gf, gpf, gg, gpg = g[:n], gp[:n], g[n:], gp[n:]
         c = hm_.gain * hm_.k
-        # Following: H = f / r, f' = A' + q_h / r^2 inside D_r; A' = c (g + 2 s g').
+        # Following: H_f = f / r; f' = A' + q_h / r^2 inside D_r, A' = c (g + 2 s g').
         inv = np.reciprocal(rf)
-        hh = rho * gf
-        hh *= c
+        hf = rho * gf
+        hf *= c
         src = inv - 1.0 / hm_.inner
         np.maximum(src, 0.0, out=src)
-        hh -= hm_.q * src
-        hh *= inv
+        hf -= hm_.q * src
+        hf *= inv
         df = sf * gpf
         df *= 2.0
         df += gf
         df *= c
         df[rho <= 0] = 0.0
-        inv *= inv
-        df += np.where(rf < hm_.inner, hm_.q * inv, 0.0)
-        e2 = e * e
-        fw = hh * e
-        np.subtract(hm_.velocity, fw, out=fw)
-        fa = hh + df
-        fa *= -0.5
-        fbr = df - hh
-        fbr *= inv
-        fbr *= -0.5
-        fb = fbr * e2
+        inv2 = inv * inv
+        df += np.where(rf < hm_.inner, hm_.q * inv2, 0.0)
+        df -= hf
+        df *= inv  # H_f'
+        wv = None
         if not math.isfinite(t.rng):
-            return fw, fa.astype(np.complex128), fb, r
-        # Going to where it was last seen: -c g e, alpha = -c (g + s g'), beta = -c k g' e^2.
-        gw = (-c * gg) * e
-        ga = sg * gpg
-        ga += gg
-        ga *= -c
-        gb = (-c * hm_.k * gpg) * e2
-        if t.human_fade > 0:
-            wh, dwh = _smoothstep(r.copy(), t.rng, t.human_fade)
-            jump = fw - gw
-            gw += wh * jump
-            fa -= ga
-            fa *= wh
-            ga += fa
-            fb -= gb
-            fb *= wh
-            gb += fb
-            out_a = ga.astype(np.complex128)
-            # The weight's gradient dwh e / r (zero off the thin band).
-            band = np.flatnonzero(dwh)
-            if band.size:
-                grad = (dwh[band] / np.maximum(r[band], t.core)) * e[band]
-                half = 0.5 * jump[band]
-                out_a[band] += half * np.conj(grad)
-                gb[band] += half * grad
-            return gw, out_a, gb, r
-        seen = r <= t.rng
-        return (np.where(seen, fw, gw), np.where(seen, fa, ga).astype(np.complex128),
-                np.where(seen, fb, gb), r)
+            hh, dh = hf, df
+            wgt: FloatArray | None = None
+        else:
+            # Driving to it: H_g = c g(k r^2), H_g' = 2 c k r g'.
+            hg = c * gg
+            dg = gpg * r
+            dg *= 2.0 * c * hm_.k
+            if t.human_fade > 0:
+                wgt, dw = _smoothstep(r.copy(), t.rng, t.human_fade)
+                jump = hf - hg
+                hh = wgt * jump
+                hh += hg
+                dh = df - dg
+                dh *= wgt
+                dh += dg
+                dh += dw * jump
+                if hm_.velocity != 0:
+                    wv = np.flatnonzero(dw)
+                    dwv = dw[wv]
+            else:
+                seen = r <= t.rng
+                hh, dh = np.where(seen, hf, hg), np.where(seen, df, dg)
+                wgt = seen.astype(np.float64)
+        # The radial term -H e: alpha = -H - H' r / 2, beta = -H' e^2 / 2 r.
+        w -= hh * e
+        if hm_.velocity != 0:
+            w += hm_.velocity if wgt is None else hm_.velocity * wgt
+        a_h = dh * rf
+        a_h *= 0.5
+        a_h += hh
+        al -= a_h
+        dh *= 0.5 * inv
+        e2 = e * e
+        e2 *= dh
+        be -= e2
+        if wv is not None and wv.size:
+            # v_h W(r): its gradient v_h W' e / r goes half into alpha (conjugated), half
+            # into beta.
+            gphi = (dwv * inv[wv]) * e[wv]
+            al[wv] += (0.5 * hm_.velocity) * np.conj(gphi)
+            be[wv] += (0.5 * hm_.velocity) * gphi
+        return r
 
     def velocity_jacobian(self, p: ArrayLike, *, obstacle_scale: float = 1.0
                           ) -> tuple[FloatArray, FloatArray]:
@@ -559,8 +622,8 @@ class SensedField:
 
         One evaluation per iteration (:meth:`_eval`: the field and its analytic Jacobian at
         every live trial point); a seed leaves the loop as soon as it converges, stalls
-        (8 halvings in a row), or runs off beyond :attr:`far_margin` outside the bounds
-        (where the field only decays: it never comes back to a zero inside them)."""
+        (8 halvings in a row), or runs off farther than :attr:`far_margin` beyond the
+        circle through the corners of the bounds."""
         base = np.array(seeds, dtype=np.float64).reshape(-1, 2)
         n = base.shape[0]
         conv = np.zeros(n, bool)
@@ -586,27 +649,32 @@ class SensedField:
             w, al, be, near, _ = self._eval(trial)
             r = np.abs(w)
             better = r < best  # False for NaN
-            z = np.where(better, trial, z)
-            best = np.where(better, r, best)
+            np.copyto(z, trial, where=better)
+            np.copyto(best, r, where=better)
             stall += 1
-            stall[better] = 0
+            np.copyto(stall, 0, where=better)
             # The Newton step from the trial, cut to the limits; kept where it improved.
             d = _newton_delta(w, al, be)
-            lim = np.minimum(0.5 * near, max_step)
-            lim /= np.maximum(np.abs(d), 1e-300)
+            lim = near
+            lim *= 0.5
+            np.minimum(lim, max_step, out=lim)
+            size = np.abs(d)
+            np.maximum(size, 1e-300, out=size)
+            lim /= size
             np.minimum(lim, 1.0, out=lim)
             d *= lim
             step *= 0.5
-            step = np.where(better, d, step)
-            done = best <= target
-            keep = ~done & (stall < 8) & np.isfinite(best)
+            np.copyto(step, d, where=better)
+            keep = best > target
+            keep &= stall < 8
+            keep &= np.isfinite(best)
             keep &= np.abs(step) > min_step
             keep &= np.abs(z - centre) <= far
             if not keep.all():
                 gone = ~keep
                 out[ids[gone]] = z[gone]
                 res[ids[gone]] = best[gone]
-                conv[ids[gone]] = done[gone]
+                conv[ids[gone]] = best[gone] <= target
                 ids, z, step, best, stall = ids[keep], z[keep], step[keep], best[keep], stall[keep]
         out[ids] = z
         res[ids] = best
@@ -722,10 +790,12 @@ class SensedField:
         ring of rest points) and when the node is lost on the way.
 
         Predictor-corrector continuation in the scale s: a tangent step dp/ds = -J^-1
-        dv/ds, then Newton at the new s; a step whose Newton does not contract, converges
-        to an unstable point or moves more than 0.1 x extent is halved, and the node is lost
-        when even a step of ``1 / steps`` fails. Steps start at 8 / steps and double
-        (up to that) after easy corrections."""
+        dv/ds (dv/ds: the obstacle terms), then Newton at the new s. A step whose Newton
+        does not contract (a step not below half the last, above 1e-10 x extent), does not
+        converge in ``_CORRECTOR_ITERATIONS``, converges to an unstable point or moves more
+        than 0.1 x extent is halved; the node is lost when even a step of
+        ``_MIN_SCALE_STEP`` fails. Steps start at ``8 / steps`` (1/8) and double, up to
+        that, after corrections of at most two Newton iterations."""
         sf = self.analysed()
         target = 1e-12 * sf.speed_scale
         p = sf._goal_only_zero(target)
@@ -869,8 +939,8 @@ def _g_and_slope(s: FloatArray) -> tuple[FloatArray, FloatArray]:
     gp += 1.0
     gp -= g
     gp /= s
-    small = s < 1e-4
-    if small.any():
+    if s.size and np.minimum.reduce(s, axis=None) < 1e-4:
+        small = s < 1e-4
         ss = s[small]
         gp[small] = -0.5 + ss * (1.0 / 3.0 - 0.125 * ss)
     return g, gp
@@ -886,10 +956,11 @@ def _add_quasi(e: ComplexArray, r2: FloatArray, k: float, gain: float, w: Comple
     s *= k
     g, gp = _g_and_slope(s)
     c = -gain * k
-    w += (c * g) * e
+    g *= c
+    w += g * e
     s *= gp
-    s += g
     s *= c
+    s += g
     al += s
     gp *= c * k
     e2 = e * e
@@ -924,15 +995,20 @@ def _circle_surface(d: ComplexArray, r: FloatArray, radii: FloatArray, core: flo
 
 def _square_surface(d: ComplexArray, radii: FloatArray, outside_only: bool
                     ) -> tuple[FloatArray, ComplexArray]:
-    """Surface distances of axis-aligned squares (half sides ``radii``) at offsets d from
-    their centres, and their gradients outside the bodies (zero inside). The real and
-    imaginary parts are worked on together, as a float view (..., 2 P). ``outside_only``:
-    distances inside a body are returned as 0 instead of negative (for weights that are 1
-    from the range minus the fade inwards, which then includes the body)."""
-    dv = d.view(np.float64)
-    ad = np.abs(dv)  # |dx|, |dy| interleaved
-    o = ad - radii
-    np.maximum(o, 0.0, out=o)  # ox, oy
+    """Surface distances of axis-aligned squares (half sides ``radii``, broadcast) at
+    offsets d (C-contiguous) from their centres, and their gradients outside the bodies
+    (zero inside). The real and imaginary parts are worked on together, as the
+    interleaved float view of d. ``outside_only``: distances inside a body are returned as
+    0 instead of negative (for weights that are 1 from the range minus the fade inwards,
+    which then includes the body)."""
+    dv = d.view(np.float64)  # x, y interleaved
+    if radii.ndim and radii.shape[-1] == d.shape[-1] != 1:
+        rv = np.repeat(radii, 2, axis=-1)
+    else:
+        rv = radii
+    ad = np.abs(dv)
+    o = ad - rv
+    np.maximum(o, 0.0, out=o)
     np.copysign(o, dv, out=o)
     grad = o.view(np.complex128)  # (+-ox) + i (+-oy): the outward direction
     dist = np.abs(grad)
