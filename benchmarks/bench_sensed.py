@@ -10,9 +10,13 @@ and the median of each are printed, and their ratios), and their results compare
 (positions to 1e-9 x extent, kinds, trap flags, the goal's node).
 
 The CPU share (process time over wall time) of the timed calls is printed: below 1 the
-cores were shared with other processes.
+cores were shared with other processes. The process's allocator is glibc's default
+(``--allocator default``, as in ``qh-sandbox analyze`` and the tests) or set as the
+sandbox's worker processes set it (``--allocator sandbox``, app/sandbox/allocator.py: freed
+memory kept for reuse instead of page-faulted back in).
 
-    python benchmarks/bench_sensed.py [--runs 30] [--baseline main] [--scene NAME ...]
+    python benchmarks/bench_sensed.py [--runs 30] [--baseline main] [--allocator default]
+                                      [--scene NAME ...]
 
 The last line printed is one JSON object.
 """
@@ -35,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from app.sandbox.allocator import keep_freed_memory
 from qhcore import sensed, sim
 from qhcore.scene import resolve_scene
 
@@ -94,13 +99,18 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=30)
     ap.add_argument("--baseline", default="main")
     ap.add_argument("--scene", action="append", default=None)
+    ap.add_argument("--allocator", choices=("default", "sandbox"), default="default")
     args = ap.parse_args()
+    allocator = args.allocator
+    if allocator == "sandbox" and not keep_freed_memory():
+        allocator = "default (not glibc)"
     base = load_baseline(args.baseline)
     figures: dict[str, Any] = {
         "python": platform.python_version(), "numpy": np.__version__,
         "cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0],
-        "baseline": args.baseline, "runs": args.runs, "scenes": {},
+        "baseline": args.baseline, "runs": args.runs, "allocator": allocator, "scenes": {},
     }
+    print(f"baseline {args.baseline}, allocator {allocator}, {args.runs} runs each")
     print(f"{'scene':32s} {'points':>6s} {'baseline ms':>17s} {'new ms':>15s} "
           f"{'ratio':>11s} {'cpu':>9s} same")
     print(f"{'':32s} {'':6s} {'min':>8s} {'median':>8s} {'min':>7s} {'median':>7s} "

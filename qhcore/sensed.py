@@ -839,8 +839,8 @@ class SensedField:
                 return None
             d = _newton_delta(w, al_k, be_k)
             size = float(np.abs(d[0]))
-            if not math.isfinite(size) or (size > 0.5 * last and size > floor):
-                return None
+            if not math.isfinite(size) or size == 0 or (size > 0.5 * last and size > floor):
+                return None  # no Newton step (J singular), or not contracting
             last = size
             zk = zk + d
             if float(np.abs(zk[0] - z[0])) > 0.1 * self.extent:
