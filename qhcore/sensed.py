@@ -27,17 +27,29 @@ where its pull balances its velocity (the matching term), found the same way.
 Critical points (:meth:`SensedField.critical_points`): seeded from the sign changes and the
 local minima of |v| on a grid, rings round the singular centres (obstacles, the human,
 a harmonic goal), the goal, and points along the edge of the range of each obstacle;
-refined by damped Newton on a central-difference Jacobian, all seeds at once; merged;
-classified by :func:`qhcore.critical.classify_many`. Stable nodes and stable foci other
-than the goal's own node (the human's, in human runs) are flagged ``trap``.
+refined by damped Newton, all seeds at once; merged; classified by
+:func:`qhcore.critical.classify_many` on the central-difference Jacobian
+(:meth:`SensedField.jacobian`). Stable nodes and stable foci other than the goal's own node
+(the human's, in human runs) are flagged ``trap``.
+
+Newton iterates on the field and its analytic Jacobian evaluated together
+(:meth:`SensedField.velocity_jacobian`): in complex numbers z = x + i y each term is a
+real-linear map dz -> alpha dz + beta conj(dz) of the step, and the sensor weights are C1
+in p, so obstacle i's term a_i W_i / conj(z - o_i) (a_i = q_i + i k_t c_i) contributes
+a_i W_i d(1 / conj(z - o_i)) plus a_i / conj(z - o_i) times W_i's gradient, which is
+non-zero only in its fade band. The cost of the analysis is in the number of array
+operations, not their length, so an iteration is one evaluation of every live seed, and a
+seed leaves as soon as it converges, stalls or runs off far outside the bounds.
 
 The goal's own node (:meth:`SensedField.goal_node`) is found by continuation: the zero of
-the goal-only field (the goal, and the uniform flow if any) is followed by Newton steps
-as the obstacle terms are scaled from 0 to 1 (``obstacle_weight = s * w``). If it
-survives to s = 1 the point it reaches is the goal's node, shifted by the obstacles; if
-it is lost on the way (it meets a saddle and both vanish: the fold DESIGN.md describes
-near k_t = 0.63 with every obstacle sensed) the goal has no node and every stable point is
-a trap. A harmonic goal is a singular sink, never shifted: it has no node to continue.
+the goal-only field (the goal, and the uniform flow if any) is followed as the obstacle
+terms are scaled from 0 to 1 (``obstacle_weight = s * w``), by predictor-corrector steps
+(a tangent step, then Newton) whose length adapts: halved where Newton does not contract,
+doubled after easy steps. If it survives to s = 1 the point it reaches is the goal's
+node, shifted by the obstacles; if it is lost on the way (it meets a saddle and both
+vanish: the fold DESIGN.md describes near k_t = 0.63 with every obstacle sensed; or it
+turns unstable) the goal has no node and every stable point is a trap. A harmonic goal is
+a singular sink, never shifted: it has no node to continue.
 
 A hard cut-off (``sensor_fade = 0``) makes the field jump at the range, and a robot there
 chatters: the command points inwards on one side and outwards on the other. For the
@@ -73,7 +85,7 @@ from scipy import ndimage
 from qhcore import human as hm
 from qhcore import robots as rb
 from qhcore.critical import KINDS, CriticalPoint, classify_many
-from qhcore.field import grid_points, inside_obstacles, velocity
+from qhcore.field import grid_points, human_band, inside_obstacles, velocity
 from qhcore.sim import World
 
 __all__ = [
@@ -86,7 +98,14 @@ __all__ = [
 THIN_FADE_FRACTION = 1e-3
 """A hard cut-off is analysed as a fade of this fraction of the range."""
 FloatArray = NDArray[np.float64]
-_STABLE = (KINDS.index("stable node"), KINDS.index("stable focus"))
+ComplexArray = NDArray[np.complex128]
+_CORRECTOR_ITERATIONS = 10
+"""Newton iterations of one continuation step of :meth:`SensedField.goal_node`."""
+_DENSE_PAIRS = 2048
+"""Obstacle-point pairs up to which the sensor weights are worked out for every pair."""
+_MIN_SCALE_STEP = 2.0**-20
+"""The smallest continuation step of :meth:`SensedField.goal_node` (in the obstacle scale):
+the node is lost when a step this small fails."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +134,76 @@ class SensedGrid:
     """(ny, nx) |v|, units/s."""
     inside: NDArray[np.bool_]
     """(ny, nx) True inside an obstacle body."""
+
+
+@dataclass(frozen=True, eq=False)
+class _HumanTerms:
+    """The human's constants for :meth:`SensedField._eval` (complex positions)."""
+
+    position: complex
+    velocity: complex
+    inner: float
+    """D_r, units."""
+    outer: float
+    """D_a, units."""
+    gain: float
+    k: float
+    q: float
+
+
+@dataclass(frozen=True, eq=False)
+class _Terms:
+    """A :class:`SensedField`'s constants for :meth:`SensedField._eval`, in complex
+    numbers z = x + i y; (N, 1) columns broadcast against (N, P) obstacle-by-point arrays."""
+
+    n: int
+    centres: ComplexArray
+    """(N, 1) obstacle centres."""
+    a: ComplexArray
+    """(N,) q_i + i k_t c_i: obstacle i adds a_i W_i / conj(z - o_i)."""
+    radii: FloatArray
+    square: NDArray[np.bool_]
+    n_square: int
+    inner: FloatArray
+    """(N, 1) centre distances up to which the sensor weight is surely 1 (R - fade + radius:
+    the surface is at most ``radius`` from the centre)."""
+    outer: FloatArray
+    """(N, 1) centre distances from which it is surely 0 (R + radius, times sqrt 2 for a
+    square's corners)."""
+    core: float
+    core2: float
+    rng: float
+    fade: float
+    human_fade: float
+    uniform: complex
+    goal: complex | None
+    harmonic: bool
+    k_g: float
+    k: float
+    human: _HumanTerms | None
+
+    @classmethod
+    def of(cls, sf: SensedField) -> _Terms:
+        f = sf.world.field
+        hp, hs = sf.world.human, sf.human
+        human = None
+        if hp is not None and hs is not None:
+            d_r, d_a = human_band(hp.follow_distance, hp.safety_distance)
+            human = _HumanTerms(
+                position=complex(hs.position[0], hs.position[1]),
+                velocity=complex(hs.velocity[0], hs.velocity[1]), inner=d_r, outer=d_a,
+                gain=hp.attraction_gain, k=hp.attraction_k, q=hp.repulsion)
+        rng, fade = sf.sensor_range, sf.fade
+        reach = np.where(f.square, math.sqrt(2.0), 1.0) * f.radii
+        return cls(
+            n=f.n_obstacles, centres=(f.centres[:, 0] + 1j * f.centres[:, 1])[:, None],
+            a=f.q + 1j * (f.k_t * f.circulation), radii=f.radii, square=f.square,
+            n_square=int(np.count_nonzero(f.square)),
+            inner=(rng - max(fade, 0.0) + f.radii)[:, None], outer=(rng + reach)[:, None],
+            core=f.core_radius, core2=f.core_radius**2, rng=rng, fade=fade,
+            human_fade=sf.human_fade, uniform=complex(*f.uniform),
+            goal=None if f.goal is None else complex(*f.goal),
+            harmonic=f.goal_model == "harmonic", k_g=f.k_g, k=f.k, human=human)
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,12 +240,19 @@ class SensedField:
 
     def analysed(self) -> SensedField:
         """The copy used for critical points: a hard cut-off becomes a thin fade."""
+        return self._analysed
+
+    @cached_property
+    def _analysed(self) -> SensedField:
         r = self.sensor_range
         if not math.isfinite(r):
             return self
         thin = THIN_FADE_FRACTION * r
-        return replace(self, fade=max(self.fade, thin),
-                       human_fade=thin if self.human is not None else 0.0)
+        fade = max(self.fade, thin)
+        human_fade = thin if self.human is not None else 0.0
+        if fade == self.fade and human_fade == self.human_fade:
+            return self
+        return replace(self, fade=fade, human_fade=human_fade)
 
     def obstacle_weight(self, p: ArrayLike, scale: float = 1.0) -> NDArray[np.floating]:
         """(..., N) sensor weights of the obstacles at points p (..., 2), times ``scale``."""
@@ -217,6 +313,15 @@ class SensedField:
         return max(x1 - x0, y1 - y0)
 
     @cached_property
+    def far_margin(self) -> float:
+        """How far beyond the circle through the corners of the bounds (units)
+        :meth:`refine` follows a seed: 1 x extent. (Newton on a field that decays far away
+        runs off for ever, 0.1 x extent a step; over 138 shipped and random scenes, the
+        farthest a seed that converged inside the bounds had been outside them was
+        0.57 x extent.)"""
+        return self.extent
+
+    @cached_property
     def fd_step(self) -> float:
         """Finite-difference step, units: far below the grid and any fade band."""
         h = 1e-7 * self.extent
@@ -235,6 +340,256 @@ class SensedField:
         if self.human is not None:
             pts.append(self.human.position[None])
         return np.concatenate(pts, axis=0)
+
+    # ------------------------------------------------------------------ one-pass evaluation
+
+    @cached_property
+    def _terms(self) -> _Terms:
+        return _Terms.of(self)
+
+    def _eval(self, z: ComplexArray, scale: float = 1.0, *, obstacles: bool | None = None
+              ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray, ComplexArray]:
+        """The field and its Jacobian at points z (P,) (x + i y) in one pass, float64:
+        ``(w, alpha, beta, near, w_obs)``. w = v_x + i v_y; the Jacobian is the real-linear
+        map dz -> alpha dz + beta conj(dz) (Wirtinger derivatives: det J = |alpha|^2 -
+        |beta|^2, tr J = 2 Re alpha); ``near`` (P,): the distance to the nearest singular
+        point (obstacle centres only when obstacles are evaluated); ``w_obs`` (P,): the
+        obstacle terms at full scale (d w / d scale; zeros when not evaluated).
+        ``obstacles`` (default: scale != 0) evaluates the obstacle terms even at scale 0.
+
+        Obstacle i adds a_i W_i u_i with a_i = q_i + i k_t c_i, u_i = 1 / conj(d_i), d_i = z -
+        o_i and W_i the sensor weight of its surface distance (gradient G_i, complex): its
+        alpha is a_i u_i conj(G_i) / 2 and its beta a_i u_i (G_i / 2 - W_i u_i). The goal and
+        the human's terms are radial, -H(r) e: alpha = -H - H' r / 2, beta = -H' e^2 / 2 r.
+        Obstacle arrays are (N, P), so that the sums over the obstacles add rows; G is non-zero
+        only in the fade bands, and only those pairs are worked on.
+        """
+        t = self._terms
+        n = z.shape[0]
+        w = np.full(n, t.uniform, dtype=np.complex128)
+        al = np.zeros(n, dtype=np.complex128)
+        be = np.zeros(n, dtype=np.complex128)
+        near = np.full(n, np.inf)
+        w_obs = np.zeros(n, dtype=np.complex128)
+        if obstacles is None:
+            obstacles = scale != 0.0
+        if t.n and obstacles:
+            d = z - t.centres  # (N, P)
+            r = np.abs(d)
+            near = np.minimum.reduce(r, axis=0)
+            wgt, band = self._sensor(d, r) if math.isfinite(t.rng) else (None, None)
+            # In place (the big arrays): r becomes 1 / |d|^2, d becomes u = 1 / conj(d).
+            r *= r
+            np.maximum(r, t.core2, out=r)
+            np.reciprocal(r, out=r)
+            d *= r
+            term = d * t.a[:, None]
+            a_obs = None
+            if band is not None:
+                # a_i u_i conj(G_i) / 2 and a_i u_i G_i / 2, summed over i.
+                idx, grad = band
+                if idx is None:
+                    y = np.conj(grad)
+                    y *= term
+                    a_obs = 0.5 * np.add.reduce(y, axis=0)
+                    grad *= term
+                    b_band = 0.5 * np.add.reduce(grad, axis=0)
+                else:  # over the band pairs (i, j) only
+                    col = idx % n
+                    ta = term.ravel()[idx]
+                    y = ta * np.conj(grad)
+                    ta *= grad
+                    a_obs = 0.5 * (np.bincount(col, y.real, n) + 1j * np.bincount(col, y.imag, n))
+                    b_band = 0.5 * (np.bincount(col, ta.real, n)
+                                    + 1j * np.bincount(col, ta.imag, n))
+            # sum a_i W_i u_i and -sum a_i W_i u_i^2 (reductions over the obstacles, not
+            # BLAS products, which would start threads).
+            if wgt is not None:
+                term *= wgt
+            w_obs = np.add.reduce(term, axis=0)
+            term *= d
+            b_obs = np.add.reduce(term, axis=0)
+            np.negative(b_obs, out=b_obs)
+            if band is not None:
+                b_obs += b_band
+            if scale != 1.0:
+                b_obs *= scale
+                if a_obs is not None:
+                    a_obs *= scale
+            if scale != 0.0:
+                w += w_obs if scale == 1.0 else scale * w_obs
+                if a_obs is not None:
+                    al += a_obs
+                be += b_obs
+        if t.goal is not None:
+            e = z - t.goal
+            r2 = np.abs(e)
+            if t.harmonic:
+                near = np.minimum(near, r2)
+                r2 *= r2
+                np.maximum(r2, t.core2, out=r2)
+                q = e / r2
+                w -= t.k_g * q
+                q *= q
+                q *= t.k_g
+                be += q
+            else:
+                r2 *= r2
+                _add_quasi(e, r2, t.k, t.k_g, w, al, be)
+        if t.human is not None:
+            near = np.minimum(near, self._add_human(z, w, al, be))
+        return w, al, be, near, w_obs
+
+    def _sensor(self, d: ComplexArray, r: FloatArray
+                ) -> tuple[FloatArray, tuple[NDArray[np.intp] | None, ComplexArray] | None]:
+        """Sensor weights W (N, P) of the obstacles at offsets d = z - o_i (N, P), |d| = r,
+        and their gradients where not zero: ``(W, (flat indices, G) or None)``; the indices
+        are None when G is given for every pair (N, P).
+
+        Few pairs (up to ``_DENSE_PAIRS``) are worked on all together (fewer operations);
+        of many, only those whose centre distance does not put them surely inside the range
+        minus the fade (W = 1) or surely out of range (W = 0)."""
+        t = self._terms
+        idx = None
+        if r.size <= _DENSE_PAIRS:
+            sd, grad = self._surface(d, r, t.radii[:, None], t.square[:, None])
+            wgt = None
+        else:
+            wgt = (r <= t.inner).astype(np.float64)
+            idx = np.flatnonzero((r > t.inner) & (r < t.outer))
+            if idx.size == 0:
+                return wgt, None
+            obs = idx // r.shape[1]
+            sd, grad = self._surface(d.ravel()[idx], r.ravel()[idx], t.radii[obs],
+                                     t.square[obs])
+        if t.fade <= 0:  # a hard cut-off: piecewise constant
+            inside = (sd <= t.rng).astype(np.float64)
+            if wgt is None:
+                return inside, None
+            wgt.ravel()[idx] = inside
+            return wgt, None
+        wb, dw = _smoothstep(sd, t.rng, t.fade)
+        grad *= dw
+        if wgt is None:
+            return wb, (None, grad)
+        wgt.ravel()[idx] = wb
+        return wgt, (idx, grad)
+
+    def _surface(self, d: ComplexArray, r: FloatArray, radii: FloatArray,
+                 square: NDArray[np.bool_]) -> tuple[FloatArray, ComplexArray]:
+        """Surface distances (:func:`qhcore.field.surface_distance`) at offsets d (|d| = r)
+        from the centres of bodies with ``radii`` and ``square`` (broadcast), and their
+        gradients (complex, valid outside the bodies, where the fade band lies)."""
+        t = self._terms
+        if not t.n_square:
+            return _circle_surface(d, r, radii, t.core)
+        if t.n_square == t.n:
+            return _square_surface(d, radii, t.fade <= t.rng)
+        sd, grad = _circle_surface(d, r, radii, t.core)
+        sd2, grad2 = _square_surface(d, radii, t.fade <= t.rng)
+        return np.where(square, sd2, sd), np.where(square, grad2, grad)
+
+    def _add_human(self, z: ComplexArray, w: ComplexArray, al: ComplexArray,
+                   be: ComplexArray) -> FloatArray:
+        """Add the human's terms (:meth:`_human`) at z (P,) and their Wirtinger derivatives
+        to w, al and be in place; returns the distances to the human.
+
+        In range the robot follows, -(f / r) e + v_h with f = A(r - D_a) - q_h (1 / r -
+        1 / D_r)+ and A(rho) = k_h k_a rho g(k_a rho^2); out of range it drives to where the
+        human was seen, -k_h k_a g(k_a r^2) e (g(s) = (1 - e^-s) / s; both arguments in one
+        pass). With the range's weight W(r) the command is -H(r) e + W v_h, H = H_g + W (H_f
+        - H_g): one radial term, plus v_h times W's gradient."""
+        t = self._terms
+        hm_ = t.human
+        assert hm_ is not None
+        n = z.shape[0]
+        e = z - hm_.position
+        r = np.abs(e)
+        rf = np.maximum(r, 1e-9)
+        rho = rf - hm_.outer
+        np.maximum(rho, 0.0, out=rho)
+        s = np.empty(2 * n)
+        sf, sg = s[:n], s[n:]
+        np.multiply(rho, rho, out=sf)
+        np.multiply(r, r, out=sg)
+        s *= hm_.k
+        g, gp = _g_and_slope(s)
+        gf, gpf, gg, gpg = g[:n], gp[:n], g[n:], gp[n:]
+        c = hm_.gain * hm_.k
+        # Following: H_f = f / r; f' = A' + q_h / r^2 inside D_r, A' = c (g + 2 s g').
+        inv = np.reciprocal(rf)
+        hf = rho * gf
+        hf *= c
+        src = inv - 1.0 / hm_.inner
+        np.maximum(src, 0.0, out=src)
+        hf -= hm_.q * src
+        hf *= inv
+        df = sf * gpf
+        df *= 2.0
+        df += gf
+        df *= c
+        df[rho <= 0] = 0.0
+        inv2 = inv * inv
+        df += np.where(rf < hm_.inner, hm_.q * inv2, 0.0)
+        df -= hf
+        df *= inv  # H_f'
+        wv = None
+        if not math.isfinite(t.rng):
+            hh, dh = hf, df
+            wgt: FloatArray | None = None
+        else:
+            # Driving to it: H_g = c g(k r^2), H_g' = 2 c k r g'.
+            hg = c * gg
+            dg = gpg * r
+            dg *= 2.0 * c * hm_.k
+            if t.human_fade > 0:
+                wgt, dw = _smoothstep(r.copy(), t.rng, t.human_fade)
+                jump = hf - hg
+                hh = wgt * jump
+                hh += hg
+                dh = df - dg
+                dh *= wgt
+                dh += dg
+                dh += dw * jump
+                if hm_.velocity != 0:
+                    wv = np.flatnonzero(dw)
+                    dwv = dw[wv]
+            else:
+                seen = r <= t.rng
+                hh, dh = np.where(seen, hf, hg), np.where(seen, df, dg)
+                wgt = seen.astype(np.float64)
+        # The radial term -H e: alpha = -H - H' r / 2, beta = -H' e^2 / 2 r.
+        w -= hh * e
+        if hm_.velocity != 0:
+            w += hm_.velocity if wgt is None else hm_.velocity * wgt
+        a_h = dh * rf
+        a_h *= 0.5
+        a_h += hh
+        al -= a_h
+        dh *= 0.5 * inv
+        e2 = e * e
+        e2 *= dh
+        be -= e2
+        if wv is not None and wv.size:
+            # v_h W(r): its gradient v_h W' e / r goes half into alpha (conjugated), half
+            # into beta.
+            gphi = (dwv * inv[wv]) * e[wv]
+            al[wv] += (0.5 * hm_.velocity) * np.conj(gphi)
+            be[wv] += (0.5 * hm_.velocity) * gphi
+        return r
+
+    def velocity_jacobian(self, p: ArrayLike, *, obstacle_scale: float = 1.0
+                          ) -> tuple[FloatArray, FloatArray]:
+        """The command (..., 2) and its analytic Jacobian dv/dp (..., 2, 2) at points p
+        (..., 2), float64, in one pass (what the analysis iterates on; :meth:`jacobian` is
+        the central-difference one). The sensor weights are C1 in p, so this is exact
+        except on the edges of a fade band (and at a hard cut-off, where it leaves out the
+        jump)."""
+        pts = np.asarray(p, dtype=np.float64)
+        flat = pts.reshape(-1, 2)
+        w, al, be, _, _ = self._eval(flat[:, 0] + 1j * flat[:, 1], obstacle_scale)
+        v = np.stack((w.real, w.imag), axis=-1).reshape(pts.shape)
+        return v, _jacobian_matrix(al, be).reshape(*pts.shape[:-1], 2, 2)
 
     # ------------------------------------------------------------------ display grid
 
@@ -263,59 +618,67 @@ class SensedField:
         """Damped Newton from every seed (S, 2) at once: ``(points (S, 2), converged (S,),
         |v| (S,))``. A step is cut to 0.1 x extent and to half the distance to the
         nearest singular point; a step that does not lower |v| is halved. Converged means
-        |v| <= ``tol`` x :attr:`speed_scale`."""
+        |v| <= ``tol`` x :attr:`speed_scale`.
+
+        One evaluation per iteration (:meth:`_eval`: the field and its analytic Jacobian at
+        every live trial point); a seed leaves the loop as soon as it converges, stalls
+        (8 halvings in a row), or runs off farther than :attr:`far_margin` beyond the
+        circle through the corners of the bounds."""
         base = np.array(seeds, dtype=np.float64).reshape(-1, 2)
         n = base.shape[0]
         conv = np.zeros(n, bool)
         res = np.full(n, np.inf)
         if n == 0:
             return base, conv, res
-        sing = self.singular_points()
         target = tol * self.speed_scale
         max_step = 0.1 * self.extent
-        step = np.zeros_like(base)
+        min_step = 1e-15 * self.extent
+        (x0, y0), (x1, y1) = self.world.bounds
+        centre = complex(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        far = 0.5 * math.hypot(x1 - x0, y1 - y0) + self.far_margin
+        out = base[:, 0] + 1j * base[:, 1]
+        z = out.copy()
+        ids = np.arange(n)
+        step = np.zeros(n, dtype=np.complex128)
         best = np.full(n, np.inf)
         stall = np.zeros(n, np.int64)
-        live = np.arange(n)
         for _ in range(max_iter):
-            if live.size == 0:
+            if ids.size == 0:
                 break
-            trial = base[live] + step[live]
-            v = self.velocity(trial)
-            r = np.hypot(v[:, 0], v[:, 1])
-            better = r < best[live]  # False for NaN
-            idx = live[better]
-            base[idx] = trial[better]
-            best[idx] = r[better]
-            stall[idx] = 0
-            stall[live[~better]] += 1
-            step[live[~better]] *= 0.5
-            done = best[live] <= target
-            conv[live[done]] = True
-            if better.any():
-                # A new Newton step where the point improved.
-                p = base[idx]
-                jac = self.jacobian(p)
-                det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-                vb = v[better]
-                ok = np.abs(det) > 1e-300
-                sdet = np.where(ok, det, 1.0)
-                dx = -(jac[:, 1, 1] * vb[:, 0] - jac[:, 0, 1] * vb[:, 1]) / sdet
-                dy = -(-jac[:, 1, 0] * vb[:, 0] + jac[:, 0, 0] * vb[:, 1]) / sdet
-                d = np.stack((dx, dy), -1)
-                d[~ok] = 0.0
-                length = np.hypot(d[:, 0], d[:, 1])
-                lim = np.full(length.shape, max_step)
-                if sing.shape[0]:
-                    near = np.hypot(*(p[:, None, :] - sing[None]).transpose(2, 0, 1)).min(1)
-                    lim = np.minimum(lim, 0.5 * near)
-                d *= np.minimum(1.0, lim / np.maximum(length, 1e-300))[:, None]
-                step[idx] = d
-            keep = ~done & (stall[live] < 8) & np.isfinite(best[live])
-            keep &= np.abs(step[live]).max(axis=1) > 1e-15 * self.extent
-            live = live[keep]
-        res[:] = best
-        return base, conv, res
+            trial = z + step
+            w, al, be, near, _ = self._eval(trial)
+            r = np.abs(w)
+            better = r < best  # False for NaN
+            np.copyto(z, trial, where=better)
+            np.copyto(best, r, where=better)
+            stall += 1
+            np.copyto(stall, 0, where=better)
+            # The Newton step from the trial, cut to the limits; kept where it improved.
+            d = _newton_delta(w, al, be)
+            lim = near
+            lim *= 0.5
+            np.minimum(lim, max_step, out=lim)
+            size = np.abs(d)
+            np.maximum(size, 1e-300, out=size)
+            lim /= size
+            np.minimum(lim, 1.0, out=lim)
+            d *= lim
+            step *= 0.5
+            np.copyto(step, d, where=better)
+            keep = best > target
+            keep &= stall < 8
+            keep &= np.isfinite(best)
+            keep &= np.abs(step) > min_step
+            keep &= np.abs(z - centre) <= far
+            if not keep.all():
+                gone = ~keep
+                out[ids[gone]] = z[gone]
+                res[ids[gone]] = best[gone]
+                conv[ids[gone]] = best[gone] <= target
+                ids, z, step, best, stall = ids[keep], z[keep], step[keep], best[keep], stall[keep]
+        out[ids] = z
+        res[ids] = best
+        return np.stack((out.real, out.imag), axis=-1), conv, res
 
     def _seeds(self, grid: int) -> FloatArray:
         (x0, y0), (x1, y1) = self.world.bounds
@@ -396,9 +759,16 @@ class SensedField:
             return []
         order = np.argsort(res)
         pts, res = pts[order], res[order]
-        close = np.hypot(*(pts[:, None, :] - pts[None]).transpose(2, 0, 1)) < 1e-6 * self.extent
-        dup = np.triu(close, 1).any(axis=0)
-        pts, res = pts[~dup], res[~dup]
+        # Merge: each point, best residual first, takes every later one within 1e-6 x extent
+        # (one pass per distinct point).
+        keep: list[int] = []
+        rest = np.arange(pts.shape[0])
+        zc = pts[:, 0] + 1j * pts[:, 1]
+        while rest.size:
+            i = int(rest[0])
+            keep.append(i)
+            rest = rest[np.abs(zc[rest] - zc[i]) >= 1e-6 * self.extent]
+        pts, res = pts[keep], res[keep]
         jacs = sf.jacobian(pts)
         kinds, eigs = classify_many(jacs)
         inside = inside_obstacles(self.world.field, pts)
@@ -417,17 +787,65 @@ class SensedField:
         obstacle terms are scaled from 0 to 1 (see the module docstring). In human runs
         the human is the goal: the node of the human's terms alone (a walking human's
         resting point ahead of it). None for a harmonic goal or none, a standing human (a
-        ring of rest points) and when the node is lost on the way."""
+        ring of rest points) and when the node is lost on the way.
+
+        Predictor-corrector continuation in the scale s: a tangent step dp/ds = -J^-1
+        dv/ds (dv/ds: the obstacle terms), then Newton at the new s. A step whose Newton
+        does not contract (a step not below half the last, above 1e-10 x extent), does not
+        converge in ``_CORRECTOR_ITERATIONS``, converges to an unstable point or moves more
+        than 0.1 x extent is halved; the node is lost when even a step of
+        ``_MIN_SCALE_STEP`` fails. Steps start at ``8 / steps`` (1/8) and double, up to
+        that, after corrections of at most two Newton iterations."""
         sf = self.analysed()
         target = 1e-12 * sf.speed_scale
         p = sf._goal_only_zero(target)
         if p is None:
             return None
-        for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
-            p = sf._newton_at(p, float(s), target)
-            if p is None:
+        z = np.array([complex(p[0], p[1])])
+        _, al, be, _, w_obs = sf._eval(z, 0.0, obstacles=True)
+        ds_max = min(1.0, 8.0 / steps)
+        ds, s = ds_max, 0.0
+        while s < 1.0:
+            h = min(ds, 1.0 - s)
+            step = sf._continue(z, al, be, w_obs, s + h, h, target)
+            if step is None:
+                ds = 0.5 * h
+                if ds < _MIN_SCALE_STEP:
+                    return None
+                continue
+            z, al, be, w_obs, iters = step
+            s += h
+            if iters <= 2:
+                ds = min(2.0 * h, ds_max)
+        return np.array([z[0].real, z[0].imag])
+
+    def _continue(self, z: ComplexArray, al: ComplexArray, be: ComplexArray,
+                  w_obs: ComplexArray, s: float, h: float, target: float
+                  ) -> tuple[ComplexArray, ComplexArray, ComplexArray, ComplexArray,
+                             int] | None:
+        """One continuation step to scale s (h after the point z (1,), whose Jacobian and
+        obstacle terms are al, be and w_obs): the converged point with its own, and the
+        Newton iterations it took; None when the step fails."""
+        zk = z + h * _newton_delta(w_obs, al, be)  # the tangent predictor: J dz = -dv/ds ds
+        last = math.inf
+        floor = 1e-10 * self.extent
+        for k in range(_CORRECTOR_ITERATIONS + 1):
+            w, al_k, be_k, _, wo = self._eval(zk, s, obstacles=True)
+            if float(np.abs(w[0])) <= target:
+                if _stable(al_k[0], be_k[0]):
+                    return zk, al_k, be_k, wo, k
                 return None
-        return p
+            if k == _CORRECTOR_ITERATIONS:
+                return None
+            d = _newton_delta(w, al_k, be_k)
+            size = float(np.abs(d[0]))
+            if not math.isfinite(size) or size == 0 or (size > 0.5 * last and size > floor):
+                return None  # no Newton step (J singular), or not contracting
+            last = size
+            zk = zk + d
+            if float(np.abs(zk[0] - z[0])) > 0.1 * self.extent:
+                return None
+        return None
 
     def _goal_only_zero(self, target: float) -> FloatArray | None:
         """The stable zero of the field without obstacles, or None."""
@@ -448,31 +866,20 @@ class SensedField:
             return goal
         return self._newton_at(goal, 0.0, target)
 
-    def _scaled_jacobian(self, p: FloatArray, s: float) -> FloatArray:
-        h = self.fd_step
-        e = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
-        v = self.velocity(p + e, obstacle_scale=s)
-        return np.stack(((v[0] - v[1]) / (2 * h), (v[2] - v[3]) / (2 * h)), axis=-1)
-
     def _newton_at(self, p: FloatArray, s: float, target: float) -> FloatArray | None:
         """Newton on the field with obstacle terms scaled by s, from p; None when it does
         not converge to a stable point within 0.1 x extent."""
-        start = p
+        start = complex(p[0], p[1])
+        z = np.array([start])
         for _ in range(30):
-            v = self.velocity(p, obstacle_scale=s)
-            if float(np.hypot(*v)) <= target:
-                jac = self._scaled_jacobian(p, s)
-                tr, det = np.trace(jac), np.linalg.det(jac)
-                return p if (tr < 0 and det > 0) else None
-            jac = self._scaled_jacobian(p, s)
-            try:
-                d = -np.linalg.solve(jac, v)
-            except np.linalg.LinAlgError:
+            w, al, be, _, _ = self._eval(z, s)
+            if float(np.abs(w[0])) <= target:
+                return np.array([z[0].real, z[0].imag]) if _stable(al[0], be[0]) else None
+            d = _newton_delta(w, al, be)
+            if not np.isfinite(d[0]) or d[0] == 0:
                 return None
-            if not np.all(np.isfinite(d)):
-                return None
-            p = p + d
-            if float(np.hypot(*(p - start))) > 0.1 * self.extent:
+            z = z + d
+            if abs(z[0] - start) > 0.1 * self.extent:
                 return None
         return None
 
@@ -488,3 +895,135 @@ class SensedField:
             kinds, _ = classify_many(sf.jacobian(pts[conv]))
             code[conv] = [KINDS.index(k) for k in kinds]
         return pts, conv, code
+
+
+
+def _newton_delta(w: ComplexArray, al: ComplexArray, be: ComplexArray) -> ComplexArray:
+    """The Newton step d with J d = -v, J the real-linear map dz -> al dz + be conj(dz):
+    d = (be conj(w) - conj(al) w) / det J, det J = |al|^2 - |be|^2 (0 where det J is 0)."""
+    det = np.abs(al)
+    det *= det
+    b2 = np.abs(be)
+    b2 *= b2
+    det -= b2
+    d = np.conj(w)
+    d *= be
+    num = np.conj(al)
+    num *= w
+    d -= num
+    d /= np.where(np.abs(det) > 1e-300, det, np.inf)
+    return d
+
+
+def _jacobian_matrix(al: ComplexArray, be: ComplexArray) -> FloatArray:
+    """(..., 2, 2) real Jacobians of dz -> al dz + be conj(dz)."""
+    jac = np.empty((*al.shape, 2, 2))
+    s, t = al + be, al - be
+    jac[..., 0, 0] = s.real
+    jac[..., 1, 0] = s.imag
+    jac[..., 0, 1] = -t.imag
+    jac[..., 1, 1] = t.real
+    return jac
+
+
+def _g_and_slope(s: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """g(s) = (1 - e^-s) / s (g(0) = 1) and g'(s) for s >= 0 (floored in place at a tiny
+    value, where expm1 is exact); g' = (e^-s - g) / s, = -1/2 + s/3 - s^2/8 for small s
+    (no cancellation)."""
+    np.maximum(s, 1e-300, out=s)
+    em1 = np.negative(s)
+    np.expm1(em1, out=em1)
+    g = em1 / s
+    np.negative(g, out=g)
+    gp = em1
+    gp += 1.0
+    gp -= g
+    gp /= s
+    if s.size and np.minimum.reduce(s, axis=None) < 1e-4:
+        small = s < 1e-4
+        ss = s[small]
+        gp[small] = -0.5 + ss * (1.0 / 3.0 - 0.125 * ss)
+    return g, gp
+
+
+def _add_quasi(e: ComplexArray, r2: FloatArray, k: float, gain: float, w: ComplexArray,
+               al: ComplexArray, be: ComplexArray) -> None:
+    """Add the quasi-harmonic pull -gain h(r^2) e, h = (1 - exp(-k r^2)) / r^2 = k g(s),
+    s = k r^2 (:func:`_g_and_slope`), towards the centre at e = 0 (e = z - centre, r2 =
+    |e|^2, overwritten), and its Wirtinger derivatives alpha = -gain k (g + s g') and
+    beta = -gain k^2 g' e^2, to w, al and be in place."""
+    s = r2
+    s *= k
+    g, gp = _g_and_slope(s)
+    c = -gain * k
+    g *= c
+    w += g * e
+    s *= gp
+    s *= c
+    s += g
+    al += s
+    gp *= c * k
+    e2 = e * e
+    e2 *= gp
+    be += e2
+
+
+def _smoothstep(d: FloatArray, rng: float, fade: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`qhcore.robots.sensor_weight` of distances d (fade > 0; d is overwritten) and
+    its derivative d w / d d (zero outside the fade band: s (1 - s) vanishes where s is
+    clipped). w = 3 s^2 - 2 s^3 = s^2 + 2 s (s - s^2)."""
+    s = np.subtract(rng, d, out=d)
+    s /= fade
+    np.maximum(s, 0.0, out=s)
+    np.minimum(s, 1.0, out=s)
+    s2 = s * s
+    t = s - s2
+    w = s * t
+    w *= 2.0
+    w += s2
+    t *= -6.0 / fade
+    return w, t
+
+
+def _circle_surface(d: ComplexArray, r: FloatArray, radii: FloatArray, core: float
+                    ) -> tuple[FloatArray, ComplexArray]:
+    """Surface distances r - radius of circles at offsets d (|d| = r) and their gradients."""
+    inv = np.maximum(r, core)
+    np.reciprocal(inv, out=inv)
+    return r - radii, d * inv
+
+
+def _square_surface(d: ComplexArray, radii: FloatArray, outside_only: bool
+                    ) -> tuple[FloatArray, ComplexArray]:
+    """Surface distances of axis-aligned squares (half sides ``radii``, broadcast) at
+    offsets d (C-contiguous) from their centres, and their gradients outside the bodies
+    (zero inside). The real and imaginary parts are worked on together, as the
+    interleaved float view of d. ``outside_only``: distances inside a body are returned as
+    0 instead of negative (for weights that are 1 from the range minus the fade inwards,
+    which then includes the body)."""
+    dv = d.view(np.float64)  # x, y interleaved
+    if radii.ndim and radii.shape[-1] == d.shape[-1] != 1:
+        rv = np.repeat(radii, 2, axis=-1)
+    else:
+        rv = radii
+    ad = np.abs(dv)
+    o = ad - rv
+    np.maximum(o, 0.0, out=o)
+    np.copysign(o, dv, out=o)
+    grad = o.view(np.complex128)  # (+-ox) + i (+-oy): the outward direction
+    dist = np.abs(grad)
+    inv = np.maximum(dist, 1e-300)
+    np.reciprocal(inv, out=inv)
+    grad *= inv
+    if outside_only:
+        return dist, grad
+    sd = np.maximum(ad[..., 0::2], ad[..., 1::2])
+    sd -= radii
+    np.minimum(sd, 0.0, out=sd)
+    sd += dist
+    return sd, grad
+
+
+def _stable(al: complex, be: complex) -> bool:
+    """tr J < 0 and det J > 0 for dz -> al dz + be conj(dz)."""
+    return bool(al.real < 0 and abs(al) ** 2 - abs(be) ** 2 > 0)
