@@ -157,7 +157,9 @@ def set_reset_pose(clients: Sequence[viser.ClientHandle], pose: Pose) -> None:
     returned to the server's initial camera: after a scene switch, an empty canvas).
 
     viser has no per-client API for it; its initial-camera messages, sent to one client's
-    connection, are what its own ``initial_camera`` broadcasts."""
+    connection, are what its own ``initial_camera`` broadcasts. They are the same message
+    types as a camera move, and viser's send buffer keeps only the last of a type per send
+    window: send them in a window of their own (flush between), never with a move."""
     position, look_at = pose
     for client in clients:
         conn = client._websock_connection

@@ -60,6 +60,8 @@ PLOT_POINTS = 1500
 """The plots show the whole run, thinned to at most this many points."""
 DRAG_VERTICES = 14400
 """Surface vertices while a drag is in progress (full resolution on release)."""
+RESET_DELAY_S = 0.15
+"""Reset View's target follows a camera move this much later (a send window of its own)."""
 ERROR_RETRY_S = (0.2, 2.0)
 """A failing pass is retried after 0.2 s, doubling to 2 s while the same error repeats."""
 
@@ -147,6 +149,8 @@ class SandboxLoop(threading.Thread):
         self._tracers: Tracers | None = None
         self._tracer_node: viser.PointCloudHandle | None = None
         self._probe_node: viser.FrameHandle | None = None
+        self._reset_poses: list[tuple[viser.ClientHandle, CameraPoseT]] = []
+        self._reset_due = 0.0
         self.updated = threading.Event()
         """Set after every pass that drew the field (tests wait on it)."""
 
@@ -187,6 +191,7 @@ class SandboxLoop(threading.Thread):
         now = time.perf_counter()
         wall = now - self._last_tick
         self._last_tick = now
+        self._send_reset_poses(snap)
         sim_changed = self._advance_sim(snap, wall)
         tracing = snap.view.tracers and self.result is not None
         if not snap.dirty and not sim_changed and not tracing:
@@ -240,6 +245,19 @@ class SandboxLoop(threading.Thread):
         self.target.flush()
         if frame is not None:
             self.updated.set()
+
+    def _send_reset_poses(self, snap: Snapshot) -> None:
+        """Reset View's targets, once the move they belong to has gone out. viser's send
+        buffer keeps only the newest unsent message of each kind, and the targets are the
+        same message kinds as a move (marked initial): sent with the move they replaced it
+        (the camera stayed in the last scene's place: an empty canvas) or were replaced."""
+        if not self._reset_poses or snap.camera_request is not None or \
+                time.monotonic() < self._reset_due:
+            return
+        for client, reset in self._reset_poses:
+            set_reset_pose([client], reset)
+        self._reset_poses = []
+        self.target.flush()
 
     # -- layers ----------------------------------------------------------------------------
 
@@ -425,8 +443,13 @@ class SandboxLoop(threading.Thread):
                 pose = self._camera_pose(snap, kind, client.camera)
             fly(client.camera, pose)
             self.stats.camera, self.stats.camera_pose = kind, pose
-            # viser's own Reset View returns to this scene's overview
-            set_reset_pose([client], self._camera_pose(snap, "overview", client.camera))
+            # viser's own Reset View returns to this scene's overview; its target goes out
+            # a little later, alone (see _send_reset_poses)
+            self._reset_poses = [(c, p) for c, p in self._reset_poses if c is not client]
+            self._reset_poses.append((client, self._camera_pose(snap, "overview",
+                                                                client.camera)))
+            self._reset_due = time.monotonic() + RESET_DELAY_S
+            self.state.mark_later(RESET_DELAY_S)
 
     def _draw_inspect(self, snap: Snapshot) -> None:
         assert self.result is not None

@@ -24,7 +24,7 @@ from types import FrameType
 import viser
 
 from app.sandbox.allocator import keep_freed_memory
-from app.sandbox.camera import fly, overview_pose, set_reset_pose
+from app.sandbox.camera import fly, overview_pose
 from app.sandbox.compute import ComputePool
 from app.sandbox.gui import GuiHandles, build_gui, connect, limit_uploads
 from app.sandbox.loop import DrawTarget, SandboxLoop
@@ -161,9 +161,7 @@ class SandboxServer:
     def _welcome(self, client: viser.ClientHandle, sb: Sandbox) -> None:
         """A new tab: the overview (and viser's Reset View) for its scene; label layout
         follows its camera."""
-        pose = overview_pose(sb.state.scene)
-        fly(client.camera, pose)
-        set_reset_pose([client], pose)
+        fly(client.camera, overview_pose(sb.state.scene))
         client.camera.on_update(lambda _cam: sb.loop.camera_moved())
         sb.state.request_camera("overview")  # framed for its aspect once it reports it
 

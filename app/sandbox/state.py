@@ -137,6 +137,12 @@ class SandboxState:
             self._dirty.update(layers)
             self._wake.notify()
 
+    def mark_later(self, delay_s: float) -> None:
+        """Wake the loop after ``delay_s`` seconds (for work it has deferred)."""
+        timer = threading.Timer(delay_s, lambda: self.mark("labels"))
+        timer.daemon = True
+        timer.start()
+
     def edit_scene(self, edit: Callable[[Scene], Scene], *layers: Layer) -> bool:
         """Apply an edit to the scene; a :class:`SceneError` becomes the GUI message.
 
