@@ -42,7 +42,7 @@ def test_signal_stops_a_busy_server(sig: signal.Signals) -> None:
             c = WireClient(f"http://127.0.0.1:{port}")
             c.hello()
             c.until(has_surface)
-            c.set_gui("Play", True)
+            c.click("Play")
             c.until(lambda msgs: any(m.get("name") == "/robot" and m.get("type") ==
                                      "SetPositionMessage" for m in msgs))  # the robot moves
             tabs.append(c)

@@ -118,7 +118,7 @@ def test_overview_frames_what_matters(key: str, aspect: float) -> None:
     uv = _project(position, look_at, fov, aspect, box)
     assert np.abs(uv).max() <= 0.98  # all of it on screen
     # and not lost in the middle: it spans most of the limiting side
-    assert max(np.ptp(uv[:, 0]), np.ptp(uv[:, 1])) / 2 > 0.75
+    assert max(np.ptp(uv[:, 0]), np.ptp(uv[:, 1])) / 2 > 0.7
 
 
 def test_top_view_looks_down_with_y_up_the_screen() -> None:

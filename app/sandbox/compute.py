@@ -9,7 +9,9 @@ processes, and the loop thread only draws the returned :class:`FieldFrame`.
 
 Scheduling: each loop has at most one request in flight (it waits for its frame, then
 takes the latest state: latest wins per tab), and the pool serves requests first come,
-first served, so every tab gets its turn (round robin over the busy tabs). When many tabs
+first served, so every tab gets its turn (round robin over the busy tabs). A loop
+reserves its worker before it takes that state (:meth:`ComputePool.reserve`), so time
+spent queueing behind other tabs does not age the frame it then computes. When many tabs
 are busy at once :meth:`ComputePool.budget` lowers the surface resolution and the
 streamline density for everybody alike, so the rate per tab stays up (coarser, never
 starved). A worker that dies (killed, out of memory) is replaced and its request sent
@@ -64,7 +66,7 @@ from qhcore.scene import Scene
 from qhcore.sensed import SensedField
 
 __all__ = ["ComputePool", "FieldFrame", "FieldProbe", "FieldRequest", "HumanNow", "PoolClosed",
-           "compute_frame"]
+           "Worker", "compute_frame"]
 
 
 HumanNow = tuple[tuple[float, float], tuple[float, float], int]
@@ -282,6 +284,10 @@ class _Worker:
         self.conn.close()
 
 
+Worker = _Worker
+"""A reserved worker (:meth:`ComputePool.reserve`)."""
+
+
 class PoolClosed(RuntimeError):
     """The pool was closed while a request waited (the server is stopping)."""
 
@@ -389,16 +395,36 @@ class ComputePool:
             self.restarts += 1
             return fresh
 
-    def compute(self, req: FieldRequest, tab: int = 0) -> FieldFrame:
-        """The frame for ``req``, computed by a worker; blocks the calling (loop) thread.
-        A worker that dies on the way is replaced and the request sent again; a scene
-        the core cannot draw raises RuntimeError with the worker's message."""
+    def reserve(self) -> _Worker | None:
+        """Wait (first come, first served) for an idle worker and keep it for the caller's
+        next :meth:`compute` (or :meth:`release`); None when computing in the caller.
+
+        A loop reserves before it takes its snapshot, so a request that queued behind
+        other tabs' computes the latest state, not the one current when it began to queue:
+        with 29 tabs dragging a frame was one whole turn of the queue old (about 250 ms)."""
+        if self.n_workers == 0:
+            return None
+        self.start()
+        return self._take()
+
+    def release(self, worker: _Worker | None) -> None:
+        """Give back a reserved worker that no :meth:`compute` took."""
+        if worker is not None:
+            self._give_back(worker)
+
+    def compute(self, req: FieldRequest, tab: int = 0,
+                worker: _Worker | None = None) -> FieldFrame:
+        """The frame for ``req``, computed by ``worker`` (reserved) or the next idle one;
+        blocks the calling (loop) thread and gives the worker back whatever happens. A
+        worker that dies on the way is replaced and the request sent again; a scene the
+        core cannot draw raises RuntimeError with the worker's message."""
         with self._cond:
             self._last_request[tab] = time.monotonic()
         if self.n_workers == 0:
             return compute_frame(req)
         self.start()
-        worker = self._take()
+        if worker is None:
+            worker = self._take()
         try:
             for _ in range(3):
                 try:

@@ -78,13 +78,15 @@ def build_gizmos(api: viser.SceneApi, gizmos: Gizmos, scene: Scene, state: Sandb
 
 def _attach(handle: viser.TransformControlsHandle, target: str, state: SandboxState) -> None:
     @handle.on_update
-    def _(event: viser.TransformControlsEvent) -> None:
-        # threadpool callbacks may run out of order, but target.position is always the
-        # latest pose, so every phase simply applies it (latest wins)
+    async def _(event: viser.TransformControlsEvent) -> None:
+        # async: viser runs it on its event loop, in order, without a thread-pool hop per
+        # update (up to 20 a second per dragging tab). It only records the latest pose
+        # (it never awaits; the state lock is held briefly); the loop applies it (and
+        # validates it) once per frame.
         x, y = float(event.target.position[0]), float(event.target.position[1])
         if event.phase == "start":
             state.set_dragging(True, target)  # dragging selects
-        state.edit_scene(lambda s: move_target(s, target, (x, y)))
+        state.drag_edit(target, lambda s: move_target(s, target, (x, y)))
         if event.phase == "end":
             state.set_dragging(False)
 

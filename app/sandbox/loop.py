@@ -25,7 +25,14 @@ from app.sandbox import draw
 from app.sandbox.analysis import CriticalPoint
 from app.sandbox.camera import Pose as CameraPoseT
 from app.sandbox.camera import fly, interest_box, overview_pose, set_reset_pose, top_pose
-from app.sandbox.compute import ComputePool, FieldFrame, FieldRequest, HumanNow, PoolClosed
+from app.sandbox.compute import (
+    ComputePool,
+    FieldFrame,
+    FieldRequest,
+    HumanNow,
+    PoolClosed,
+    Worker,
+)
 from app.sandbox.gui import (
     STEP_S,
     GuiHandles,
@@ -60,6 +67,7 @@ PLOT_POINTS = 1500
 """The plots show the whole run, thinned to at most this many points."""
 DRAG_VERTICES = 14400
 """Surface vertices while a drag is in progress (full resolution on release)."""
+PROBE_HINT = "_Click the surface to probe Phi and v there._"
 RESET_DELAY_S = 0.15
 """Reset View's target follows a camera move this much later (a send window of its own)."""
 ERROR_RETRY_S = (0.2, 2.0)
@@ -151,6 +159,8 @@ class SandboxLoop(threading.Thread):
         self._probe_node: viser.FrameHandle | None = None
         self._reset_poses: list[tuple[viser.ClientHandle, CameraPoseT]] = []
         self._reset_due = 0.0
+        self._reserved: Worker | None = None
+        """The worker reserved for this pass's field frame (see :meth:`pass_once`)."""
         self.updated = threading.Event()
         """Set after every pass that drew the field (tests wait on it)."""
 
@@ -187,6 +197,17 @@ class SandboxLoop(threading.Thread):
             self.state.mark("labels")
 
     def pass_once(self) -> None:
+        # A field redraw waits for a worker first and only then takes the snapshot: after
+        # queueing behind other tabs' requests it still computes this tab's latest state.
+        if self.result is None or self.state.field_dirty():
+            self._reserved = self.pool.reserve()
+        try:
+            self._pass()
+        finally:
+            self.pool.release(self._reserved)  # not taken by a compute (nothing to draw)
+            self._reserved = None
+
+    def _pass(self) -> None:
         snap = self.state.take()
         now = time.perf_counter()
         wall = now - self._last_tick
@@ -280,7 +301,8 @@ class SandboxLoop(threading.Thread):
                            arrows=v.show_arrows)
         self._field_human = req.human
         self._field_time = time.monotonic()
-        return self.pool.compute(req, self.tab)
+        worker, self._reserved = self._reserved, None  # the pool gives it back
+        return self.pool.compute(req, self.tab, worker)
 
     def _human_walked(self, snap: Snapshot) -> bool:
         """The human's term is part of the field shown: redraw the field while it walks
@@ -467,8 +489,15 @@ class SandboxLoop(threading.Thread):
             self.field_nodes.arrows.visible = not inspecting and snap.view.show_arrows
         if self.critical_nodes.frame is not None:
             self.critical_nodes.frame.visible = not inspecting
-        for gizmo in self.gizmos.handles.values():  # they would dwarf the close-up
+        # gizmos, bodies, axes and the robot would dwarf the close-up
+        for gizmo in self.gizmos.handles.values():
             gizmo.visible = not inspecting and not snap.view.presentation
+        for frame in (self.object_nodes.frame, self.axis_nodes.frame, self.robot_nodes.frame):
+            if frame is not None and not frame._impl.removed:
+                frame.visible = not inspecting
+        for node in (self.robot_nodes.trail, self.robot_nodes.sensor):
+            if node is not None and not node._impl.removed:
+                node.visible = not inspecting
         if point is None:
             draw.draw_inspect(api, self.critical_nodes, None, None, 0.0, 0.0)
             if snap.camera_request is not None:
@@ -509,6 +538,7 @@ class SandboxLoop(threading.Thread):
             self._probe_node.remove()
         self._probe_node = None
         if snap.probe is None or self.result is None:
+            _set_content(self.gui.probe, PROBE_HINT)
             return
         res = self.result
         pt = np.array([snap.probe], dtype=np.float64)

@@ -120,6 +120,8 @@ class SandboxState:
     closed: bool = False
     sim: SimControl = field(default_factory=SimControl)
     _dirty: set[Layer] = field(default_factory=lambda: set(ALL_LAYERS))
+    _moves: dict[str, Callable[[Scene], Scene]] = field(default_factory=dict)
+    """Each dragged target's latest move, applied when the loop takes its snapshot."""
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _wake: threading.Condition = field(init=False)
 
@@ -150,6 +152,15 @@ class SandboxState:
         """
         with self._wake:
             return self._edit_locked(edit, layers)
+
+    def drag_edit(self, target: DragTarget, edit: Callable[[Scene], Scene]) -> None:
+        """A drag's latest position of ``target`` (latest wins). It is applied (validated)
+        once, when the loop takes its next snapshot, not once per update: the client sends
+        up to 20 a second and the loop draws fewer when many tabs share the workers."""
+        with self._wake:
+            self._moves[target] = edit
+            self._dirty.update(("field", "objects"))
+            self._wake.notify()
 
     def edit_selected(self, edit: Callable[[Scene, int], Scene], *layers: Layer) -> bool:
         """``edit(scene, i)`` for the selected obstacle ``i``; the selection and the scene
@@ -184,7 +195,8 @@ class SandboxState:
         self._dirty.add("gui")
         self._wake.notify()
 
-    def _edit_locked(self, edit: Callable[[Scene], Scene], layers: tuple[Layer, ...]) -> bool:
+    def _edit_locked(self, edit: Callable[[Scene], Scene], layers: tuple[Layer, ...],
+                     gui: bool = True) -> bool:
         try:
             new = edit(self.scene)
         except (SceneError, ValueError) as err:
@@ -194,7 +206,9 @@ class SandboxState:
         self.scene = new
         self.scene_version += 1
         self.message = ""  # the last refusal no longer holds
-        self._dirty.update(("field", "objects", "gui", *layers))
+        self._dirty.update(("field", "objects", *layers))
+        if gui:  # (during a drag the panel is synced when the mouse is released)
+            self._dirty.add("gui")
         self._wake.notify()
         return True
 
@@ -286,8 +300,9 @@ class SandboxState:
                     self.selected = int(target.split(":")[1])
                 self._dirty.update(("gui", "objects"))
             if not dragging:
-                # a full-resolution redraw and gizmo heights once the mouse is released
-                self._dirty.update(("field", "objects", "gizmos"))
+                # a full-resolution redraw, gizmo heights and the panel once the mouse is
+                # released
+                self._dirty.update(("field", "objects", "gizmos", "gui"))
             self._wake.notify()
 
     def control_sim(self, *, playing: bool | None = None, step: bool = False,
@@ -375,6 +390,9 @@ class SandboxState:
     def take(self) -> Snapshot:
         """A snapshot and the dirty layers, clearing them and the one-shot requests."""
         with self._wake:
+            moves, self._moves = self._moves, {}
+            for edit in moves.values():
+                self._edit_locked(edit, (), gui=not self.dragging)
             snap = Snapshot(
                 scene=self.scene, view=self.view, dirty=frozenset(self._dirty),
                 selected=self.selected, inspect_index=self.inspect_index,
@@ -403,9 +421,14 @@ class SandboxState:
             self.closed = True
             self._wake.notify_all()
 
+    def field_dirty(self) -> bool:
+        """True when the loop's next pass redraws the field (it then reserves a worker)."""
+        with self._lock:
+            return "field" in self._dirty or bool(self._moves)
+
     def has_dirty(self) -> bool:
         with self._lock:
-            return bool(self._dirty)
+            return bool(self._dirty) or bool(self._moves)
 
 
 def _default_target(scene: Scene, selected: int | None) -> str | None:

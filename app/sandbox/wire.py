@@ -126,6 +126,18 @@ class WireClient:
         """What the page sends when the user changes a control (or clicks a button)."""
         self.send("GuiUpdateMessage", uuid=self.gui_uuid(label), updates={"value": value})
 
+    def click(self, name: str) -> None:
+        """Click a button by its label, or one of a button group's buttons by its name."""
+        if name in self.gui:
+            self.set_gui(name, True)
+            return
+        for msg in self.gui.values():
+            if msg.get("type") == "GuiButtonGroupMessage" and \
+                    name in msg.get("props", {}).get("options", ()):
+                self.send("GuiUpdateMessage", uuid=str(msg["uuid"]), updates={"value": name})
+                return
+        raise KeyError(name)
+
     def close(self) -> None:
         self.ws.close()
 
