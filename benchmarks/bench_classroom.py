@@ -73,6 +73,8 @@ from app.sandbox.wire import SURFACE_NODE, decode_frame
 
 GIZMO = "/drag/obstacle_1"
 OBSTACLE_NODE = "/objects/obstacle_1"
+SELECT_ENTRY = "obstacle 1 (0.10, 0.00)"
+"""The *Selected* list's entry for obstacle 1 of the default scene."""
 HZ = os.sysconf("SC_CLK_TCK")
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,6 +96,10 @@ class Tab:
     index: int
     ws: ClientConnection
     owner: str | None = None
+    select_uuid: str | None = None
+    """The panel's *Selected* list: only the selected object has a gizmo."""
+    select_ready: bool = False
+    """The list offers obstacle 1 (the server has filled it)."""
     gizmo: tuple[float, float, float] | None = None
     surface_seen: bool = False
     ready: asyncio.Event = field(default_factory=asyncio.Event)
@@ -129,6 +135,12 @@ def _note(tab: Tab, frame: bytes, t: float, last: list[float]) -> None:
             tab.gizmo = (float(p[0]), float(p[1]), float(p[2]))
         elif kind == "TransformControlsMessage" and name == GIZMO:
             tab.owner = str(m.get("owner", ""))
+        elif kind == "GuiDropdownMessage" and isinstance(m.get("props"), dict) and \
+                m["props"].get("label") == "Selected":
+            tab.select_uuid = str(m["uuid"])
+        elif kind == "GuiUpdateMessage" and m.get("uuid") == tab.select_uuid and \
+                SELECT_ENTRY in (m.get("updates") or {}).get("options", ()):
+            tab.select_ready = True
     tab.frames.append(Frame(t, len(frame), surface, ox, verts))
     last[0] = t
     if surface:
@@ -247,7 +259,16 @@ async def _client(conn: Connection, url: str, tab_ids: list[int]) -> None:
                     position=(0.0, -3.0, 3.0), fov=1.3, near=0.01, far=1000.0,
                     image_height=540, image_width=880, look_at=(0.0, 0.0, 0.0),
                     up_direction=(0.0, 0.0, 1.0))
+
+    async def select_obstacle(tab: Tab) -> None:
+        # only the selected object has a gizmo: select obstacle 1 as a user would
+        while tab.select_uuid is None or not tab.select_ready:
+            await asyncio.sleep(0.05)
+        await _send(tab.ws, "GuiUpdateMessage", uuid=tab.select_uuid,
+                    updates={"value": SELECT_ENTRY})
+
     try:
+        await asyncio.wait_for(asyncio.gather(*(select_obstacle(t) for t in tabs)), 120)
         await asyncio.wait_for(asyncio.gather(*(t.ready.wait() for t in tabs)), 120)
     except TimeoutError:
         conn.send(("error", f"tabs not ready: {[t.index for t in tabs if not t.ready.is_set()]}"))

@@ -65,6 +65,7 @@ def run(updates: int, interval: float, drag_start: bool = True) -> dict[str, Any
               up_direction=(0.0, 0.0, 1.0))
         owner = None
         surface_seen = False
+        selected = False
         t0 = time.monotonic()
         while (owner is None or not surface_seen) and time.monotonic() - t0 < 60:
             msgs = _decode(ws.recv(timeout=60))
@@ -72,6 +73,10 @@ def run(updates: int, interval: float, drag_start: bool = True) -> dict[str, Any
             for m in msgs:
                 if m.get("type") == "TransformControlsMessage" and m.get("name") == OBSTACLE:
                     owner = m.get("owner", "")
+            if not selected and surface_seen and srv.sandboxes:
+                # only the selected object has a gizmo: select obstacle 1
+                next(iter(srv.sandboxes.values())).state.select_target("obstacle:1")
+                selected = True
         if owner is None:
             raise SystemExit("no gizmo for obstacle 1 arrived")
         sb = next(iter(srv.sandboxes.values()))
