@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import viser
@@ -20,11 +21,14 @@ from numpy.typing import NDArray
 from app.sandbox.surface import HeightMap, colormap, hot_colours
 from qhcore.scene import Scene
 
-__all__ = ["AxisNodes", "draw_axes", "key_html", "nice_ticks"]
+__all__ = ["AXIS_FONT", "AxisLabel", "AxisNodes", "axis_labels", "draw_axes", "key_html",
+           "nice_ticks"]
 
 MARKERS = (("saddle", (230, 60, 60)), ("stable node", (40, 160, 255)),
            ("trap (robot's view)", (230, 0, 230)), ("inside a body", (150, 150, 150)))
 """Marker colours of the key (the same as app.sandbox.draw's)."""
+AXIS_FONT = 0.85
+"""The axes' labels' size relative to the critical points' labels."""
 
 
 def nice_ticks(lo: float, hi: float, target: int = 5) -> NDArray[np.float64]:
@@ -121,17 +125,38 @@ def draw_axes(api: viser.SceneApi, nodes: AxisNodes, scene: Scene, font: float,
     segs += [[[x0, y, 0.0], [x0 - tick, y, 0.0]] for y in yt]
     api.add_line_segments("/axes/lines", np.asarray(segs, dtype=np.float32), (40, 40, 40),
                           thickness=3.0 if presentation else 1.5, thickness_units="screen")
-    nodes.labels = []
-    small = 0.85 * font
-    for x in xt:
-        nodes.labels.append(api.add_label(f"/axes/x{len(nodes.labels)}", _fmt(float(x)),
-                                          position=(float(x), y0 - 1.8 * tick, 0.0),
-                                          anchor="top-center", font_screen_scale=small))
-    for y in yt:
-        nodes.labels.append(api.add_label(f"/axes/y{len(nodes.labels)}", _fmt(float(y)),
-                                          position=(x0 - 1.8 * tick, float(y), 0.0),
-                                          anchor="center-right", font_screen_scale=small))
-    nodes.labels.append(api.add_label("/axes/x_name", "x, m", position=(x1, y0 - 4 * tick, 0.0),
-                                      anchor="top-right", font_screen_scale=small))
-    nodes.labels.append(api.add_label("/axes/y_name", "y, m", position=(x0 - 4 * tick, y1, 0.0),
-                                      anchor="center-right", font_screen_scale=small))
+    small = AXIS_FONT * font
+    nodes.labels = [api.add_label(f"/axes/{spec.name}", spec.text, position=spec.position,
+                                  anchor=spec.anchor, font_screen_scale=small)
+                    for spec in axis_labels(scene)]
+
+
+@dataclass(frozen=True)
+class AxisLabel:
+    """One axis label: its text, where it is (world, m) and which of its sides is there."""
+
+    name: str
+    """Its node's name under /axes."""
+    text: str
+    position: tuple[float, float, float]
+    anchor: Literal["top-center", "center-right", "top-right"]
+
+
+def axis_labels(scene: Scene) -> list[AxisLabel]:
+    """The axes' tick values and names (what :func:`draw_axes` labels), so the critical
+    points' labels can keep clear of them.
+
+    >>> from qhcore.scene import resolve_scene
+    >>> [a.text for a in axis_labels(resolve_scene("fig1_two_obstacles_kt0"))][-2:]
+    ['x, m', 'y, m']
+    """
+    (x0, y0), (x1, y1) = scene.bounds
+    tick = 0.012 * scene.extent
+    xt, yt = nice_ticks(x0, x1), nice_ticks(y0, y1)
+    out = [AxisLabel(f"x{i}", _fmt(float(x)), (float(x), y0 - 1.8 * tick, 0.0), "top-center")
+           for i, x in enumerate(xt)]
+    out += [AxisLabel(f"y{len(xt) + i}", _fmt(float(y)), (x0 - 1.8 * tick, float(y), 0.0),
+                      "center-right") for i, y in enumerate(yt)]
+    out.append(AxisLabel("x_name", "x, m", (x1, y0 - 4 * tick, 0.0), "top-right"))
+    out.append(AxisLabel("y_name", "y, m", (x0 - 4 * tick, y1, 0.0), "center-right"))
+    return out

@@ -90,6 +90,8 @@ def label_box(anchor_px: Sequence[float], text: str, scale: float, anchor: str,
         return (x - w / 2, y - gap_px - h, x + w / 2, y - gap_px)
     if anchor == "top-center":
         return (x - w / 2, y + gap_px, x + w / 2, y + gap_px + h)
+    if anchor == "top-right":  # the label's top right corner at the point: below left
+        return (x - w, y + gap_px, x, y + gap_px + h)
     if anchor == "center-left":  # the label's left edge at the point: right of it
         return (x + gap_px, y - h / 2, x + gap_px + w, y + h / 2)
     return (x - gap_px - w, y - h / 2, x - gap_px, y + h / 2)

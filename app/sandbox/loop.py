@@ -43,9 +43,9 @@ from app.sandbox.gui import (
     sync_targets,
     sync_view,
 )
-from app.sandbox.guides import AxisNodes, draw_axes, key_html
+from app.sandbox.guides import AXIS_FONT, AxisNodes, axis_labels, draw_axes, key_html
 from app.sandbox.interaction import Gizmos, build_gizmos, place_gizmos
-from app.sandbox.labels import CameraView, declutter, font_scale
+from app.sandbox.labels import CameraView, declutter, font_scale, label_box
 from app.sandbox.safe_text import plain_text
 from app.sandbox.simulation import Pose, SimRunner
 from app.sandbox.state import SandboxState, Snapshot
@@ -110,6 +110,10 @@ class LoopStats:
     font: float = 1.0
     """The labels' screen scale of the last layout."""
     label_visible: list[bool] = field(default_factory=list)
+    label_boxes: list[tuple[float, float, float, float] | None] = field(default_factory=list)
+    """Screen boxes (x0, y0, x1, y1 px) the last layout gave the critical points' labels."""
+    blocked_boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
+    """Screen boxes the labels kept clear of: the key and the axes' labels."""
     camera: str = ""
     """The last camera move: "overview", "top", "inspect" or "lesson"."""
     camera_pose: CameraPoseT | None = None
@@ -379,10 +383,17 @@ class SandboxLoop(threading.Thread):
                               tuple(cam.up_direction), float(cam.fov),
                               float(cam.image_width), float(cam.image_height))
             marker_px = 0.012 * snap.scene.extent  # lift the labels off their markers
+            # keep clear of the key (bottom left) and of the axes' own labels
+            blocked = [(0.0, view.height_px - 150.0 * font, view.width_px * 0.46,
+                        view.height_px)]
+            specs = axis_labels(snap.scene)
+            ax_px, ax_front = view.project(np.array([a.position for a in specs]))
+            blocked += [label_box(p, a.text, AXIS_FONT * font, a.anchor)
+                        for a, p, f in zip(specs, ax_px, ax_front, strict=True) if f]
             placements = declutter(np.c_[xy, z + marker_px], draw.label_texts(res.critical),
                                    draw.label_priority(res.critical), view, font,
-                                   blocked=[(0.0, view.height_px - 150.0 * font,
-                                             view.width_px * 0.46, view.height_px)])
+                                   blocked=blocked)
+            self.stats.blocked_boxes = blocked
         draw.draw_critical(self.target.scene, self.critical_nodes, res.critical, res.height,
                            snap.scene.extent, font=font, placements=placements,
                            lift=lambda p: self._lift(snap, p))
@@ -390,6 +401,8 @@ class SandboxLoop(threading.Thread):
             self.critical_nodes.frame.visible = snap.inspect_index is None
         self.stats.font = font
         self.stats.label_visible = [lab.visible for lab in self.critical_nodes.labels]
+        self.stats.label_boxes = [p.box if p.visible else None for p in placements] \
+            if placements is not None else []
         mode = snap.view.surface if snap.view.surface != "robot" or \
             snap.scene.robot is not None else "log_speed"
         _set_content(self.gui.key, key_html(mode, res.height, res.line_speeds

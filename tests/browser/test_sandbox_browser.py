@@ -16,7 +16,6 @@ import pytest
 
 pytestmark = pytest.mark.browser
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +49,6 @@ def _wait_drawn(ui: Any, sb: Any, updates: int) -> None:
 def test_surface_drawn_on_canvas(tab: Any, ui: Any) -> None:
     _, page, sb = tab
     with_surface = ui.canvas_pixels(page)
-    DOCS.mkdir(exist_ok=True)
-    page.screenshot(path=str(DOCS / "screenshot.png"))
     # hide the field layers server-side: what is left is the background and small objects
     nodes = sb.loop.field_nodes
     assert nodes.surface is not None

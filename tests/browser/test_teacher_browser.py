@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.sandbox import draw
 from qhcore.field import potential
 from qhcore.scene import resolve_scene, scenes_in_lesson_order
 
@@ -47,6 +48,23 @@ def client_of(srv: Any, sb: Any) -> Any:
 
 def pose(cam: Any) -> np.ndarray:
     return np.r_[np.asarray(cam.position, float), np.asarray(cam.look_at, float)]
+
+
+def test_the_default_scene_opens_framed_with_its_key(teacher: Any, ui: Any) -> None:
+    """The first thing a class sees: the default scene in its overview, the key and the
+    axes in the view (the README's screenshot, at 1280x800)."""
+    _srv, page, sb, (w, h) = teacher
+    ui.wait_for(lambda: sb.loop.stats.camera == "overview" and not sb.state.has_dirty(),
+                what="the default scene's overview")
+    ui.settle(page, 1.5)
+    key = page.locator(".qh-key")
+    assert key.is_visible() and "Surface: Phi" in key.inner_text()
+    assert ui.coloured_fraction(ui.canvas_pixels(page)) > 0.2, "an empty canvas"
+    if (w, h) == (1280, 800):
+        DOCS.mkdir(exist_ok=True)
+        page.mouse.move(w - 5, h - 5)
+        ui.settle(page, 0.5)
+        page.screenshot(path=str(DOCS / "screenshot.png"))
 
 
 def test_arrow_keys_on_a_slider_leave_the_camera(teacher: Any, ui: Any) -> None:
@@ -106,6 +124,8 @@ def test_top_view_overview_and_reset_view(teacher: Any, ui: Any) -> None:
     assert ui.coloured_fraction(ui.canvas_pixels(page)) > 0.2, "an empty canvas"
     if (w, h) == (1920, 1080):
         DOCS.mkdir(exist_ok=True)
+        page.mouse.move(w - 5, h - 5)  # no tooltip of the last button in the picture
+        ui.settle(page, 0.5)
         page.screenshot(path=str(DOCS / "screenshot_car.png"))
 
 
@@ -146,7 +166,7 @@ def test_scenes_in_lesson_order_and_a_switch_leaves_nothing(teacher: Any, ui: An
 
 def test_readable_labels_that_never_overlap_and_markers_over_bodies(teacher: Any,
                                                                     ui: Any) -> None:
-    srv, page, sb, (_w, h) = teacher
+    _srv, page, sb, (_w, h) = teacher
     choose_scene(page, sb, "fig6_car_follows_human")
     ui.wait_for(lambda: sb.state.scene_key == "fig6_car_follows_human"
                 and not sb.state.has_dirty(), what="the car scene")
@@ -156,22 +176,19 @@ def test_readable_labels_that_never_overlap_and_markers_over_bodies(teacher: Any
     font = sb.loop.stats.font
     em_px = 12.0 * font
     assert 0.72 * em_px >= 14.0 * h / 1080.0 - 0.01  # capitals at least 14 px at 1080 high
-    # the labels drawn: the boxes the layout gave them do not overlap
-    cam = client_of(srv, sb).camera
-    from app.sandbox import draw
-    from app.sandbox.labels import CameraView, declutter
+    # the labels drawn: the boxes the layout gave them overlap neither each other nor the
+    # key or the axes' labels, and the labels shown are those the layout placed
+    st = sb.loop.stats
+    assert len(st.label_boxes) == len(st.label_visible) == len(sb.loop.result.critical)
+    boxes = [b for b, shown in zip(st.label_boxes, st.label_visible, strict=True)
+             if shown and b is not None]
+    assert boxes and len(boxes) == sum(st.label_visible)
+    assert len(st.blocked_boxes) > 5  # the key and the axes' tick labels
 
-    res = sb.loop.result
-    xy = np.array([c.position for c in res.critical]).reshape(-1, 2)
-    z = res.height.z_at(xy)
-    view = CameraView(tuple(cam.position), tuple(cam.look_at), tuple(cam.up_direction),
-                      cam.fov, cam.image_width, cam.image_height)
-    boxes = [p.box for p in declutter(np.c_[xy, z], draw.label_texts(res.critical),
-                                      draw.label_priority(res.critical), view, font)
-             if p.visible and p.box is not None]
+    def overlap(a: Any, b: Any) -> bool:
+        return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
     for i, a in enumerate(boxes):
-        for b in boxes[i + 1:]:
-            assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]), (a, b)
+        assert not any(overlap(a, b) for b in boxes[i + 1:] + st.blocked_boxes), a
     # the label text on screen: a label's pixels are as tall as its font says
     labels = sb.loop.critical_nodes.labels
     shown = [i for i, lab in enumerate(labels) if lab.visible]

@@ -1,0 +1,60 @@
+"""Label layout (app.sandbox.labels) and the axes' labels it keeps clear of (guides)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from app.sandbox.guides import axis_labels, nice_ticks
+from app.sandbox.labels import ANCHORS, CameraView, declutter, font_scale, label_box
+from qhcore.scene import resolve_scene
+
+TOP_DOWN = CameraView((0.0, 0.0, 10.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), math.radians(60),
+                      800.0, 600.0)
+
+
+@pytest.mark.parametrize("anchor", [*ANCHORS, "top-right"])
+def test_a_label_box_sits_on_its_side_of_the_point(anchor: str) -> None:
+    x0, y0, x1, y1 = label_box((400.0, 300.0), "saddle (0.1, 0.2)", 1.0, anchor)
+    assert x1 > x0 and y1 > y0
+    side = {"bottom-center": y1 <= 300.0 and x0 < 400.0 < x1,
+            "top-center": y0 >= 300.0 and x0 < 400.0 < x1,
+            "center-left": x0 >= 400.0 and y0 < 300.0 < y1,
+            "center-right": x1 <= 400.0 and y0 < 300.0 < y1,
+            "top-right": x1 <= 400.0 and y0 >= 300.0}
+    assert side[anchor], (anchor, (x0, y0, x1, y1))
+
+
+def test_a_blocked_box_moves_the_label_to_a_free_side() -> None:
+    point = np.array([[0.0, 0.0, 0.0]])
+    free = declutter(point, ["saddle a"], [0], TOP_DOWN, 1.0)[0]
+    assert free.visible and free.anchor == "bottom-center"
+    assert free.box is not None
+    blocked = declutter(point, ["saddle a"], [0], TOP_DOWN, 1.0, blocked=[free.box])[0]
+    assert blocked.visible and blocked.anchor != "bottom-center"
+    assert blocked.box is not None
+    a, b = free.box, blocked.box
+    assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3])
+    # boxed in on every side: hidden, never drawn over what it must keep clear of
+    everywhere = [(0.0, 0.0, 800.0, 600.0)]
+    assert not declutter(point, ["saddle a"], [0], TOP_DOWN, 1.0, blocked=everywhere)[0].visible
+
+
+def test_axis_labels_are_the_ticks_drawn_on_the_bounds_edges() -> None:
+    scene = resolve_scene("fig4_holonomic_go_round")
+    (x0, y0), (x1, y1) = scene.bounds
+    labels = axis_labels(scene)
+    names = [a.name for a in labels]
+    assert len(set(names)) == len(names) and names[-2:] == ["x_name", "y_name"]
+    xs = [a for a in labels if a.anchor == "top-center"]
+    ys = [a for a in labels[:-1] if a.anchor == "center-right"]
+    assert [a.position[0] for a in xs] == pytest.approx(nice_ticks(x0, x1))
+    assert [a.position[1] for a in ys] == pytest.approx(nice_ticks(y0, y1))
+    assert all(a.position[1] < y0 for a in xs) and all(a.position[0] < x0 for a in ys)
+
+
+def test_labels_are_at_least_14_px_on_a_1080_projector() -> None:
+    assert 12.0 * font_scale(1080.0) * 0.72 >= 14.0 - 1e-9
+    assert font_scale(1080.0, presentation=True) > font_scale(1080.0)
