@@ -279,6 +279,8 @@ class LessonStep(_Frozen):
     streamlines: bool | None = None
     tracers: bool | None = None
     """Tracer particles flowing with the field."""
+    trace: bool | None = None
+    """Trace k_t: the critical points' paths over the k_t slider's range."""
     camera: Literal["overview", "top"] | CameraPose | None = None
     inspect: Literal["saddle", "trap", "stable node"] | None = None
     """Fly to the first critical point of this kind (in the order of the list) and show

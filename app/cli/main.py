@@ -1,5 +1,5 @@
-"""The ``qh-sandbox`` command line: ``serve`` (the default), ``analyze``, ``simulate``, ``basin``,
-``sweep``.
+"""The ``qh-sandbox`` command line: ``serve`` (the default), ``analyze``, ``trace``,
+``simulate``, ``basin``, ``sweep``.
 
 Every subcommand that takes ``--json`` prints one JSON document on stdout. A bad scene or
 argument prints one line on stderr naming the problem and exits with status 2.
@@ -22,7 +22,7 @@ from app.cli.common import (
     seed_number,
 )
 
-COMMANDS = ("serve", "analyze", "simulate", "basin", "sweep")
+COMMANDS = ("serve", "analyze", "trace", "simulate", "basin", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,6 +45,22 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("scene", help="static scene name or path to a .toml/.json file")
     analyze.add_argument("--k-t", type=finite_float, default=None, help="override field.k_t")
     analyze.add_argument("--json", action="store_true", help="print one JSON document")
+
+    trace = sub.add_parser("trace", help="follow the critical points as one scene key "
+                           "(k_t by default) varies: their paths, where they meet and vanish")
+    trace.add_argument("scene", help="static scene name or path to a .toml/.json file")
+    trace.add_argument("--param", default="field.k_t", metavar="KEY",
+                       help="the scalar scene key to vary, by its dotted path: field.k_t "
+                       "(default), obstacles.0.q, goal.k, obstacles.1.position.0, ...")
+    trace.add_argument("--range", type=finite_float, nargs=2, default=(0.0, 2.0),
+                       metavar=("FROM", "TO"), help="the key's values (default 0 2)")
+    trace.add_argument("--steps", type=_trace_steps, default=200,
+                       help="grid steps over the range (default 200; branches take smaller "
+                       "steps where they need to)")
+    trace.add_argument("--search-every", type=_positive_int, default=1, metavar="N",
+                       help="a full critical-point search every N steps to catch points "
+                       "that are born (default 1)")
+    trace.add_argument("--json", action="store_true", help="print one JSON document")
 
     simulate = sub.add_parser("simulate", help="run the scene's robot (and human)")
     simulate.add_argument("scene")
@@ -85,6 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "document")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return parser
+
+
+def _trace_steps(text: str) -> int:
+    from app.cli.trace import steps_number
+
+    return steps_number(text)
 
 
 def _positive_int(text: str) -> int:
@@ -132,6 +154,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from app.cli.analyze import run_analyze
 
             return run_analyze(args)
+        if args.command == "trace":
+            from app.cli.trace import run_trace
+
+            return run_trace(args)
         if args.command == "simulate":
             from app.cli.simulate import run_simulate
 

@@ -50,8 +50,10 @@ from app.sandbox.surface import (
     hot_colours,
     surface_glb,
 )
+from app.sandbox.trace import TraceSpec, frame_trace, trace_key
 from qhcore import human as hm
 from qhcore import sim
+from qhcore.continuation import Trace
 from qhcore.field import (
     CompiledField,
     GridSample,
@@ -91,6 +93,11 @@ class FieldRequest:
     """Compute the critical points (the robot's view skips them while a drag lasts)."""
     arrows: bool = False
     """Command arrows on a coarse grid."""
+    trace: TraceSpec | None = None
+    """Trace the critical points over the k_t slider's range (None: no trace)."""
+    trace_reuse: Trace | None = None
+    """The last frame's trace, for the same :func:`trace_key` and spec: used again when
+    it passes through this frame's critical points (a k_t change)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,6 +147,12 @@ class FieldFrame:
     compute_ms: float
     critical_done: bool = True
     """False when the critical points were skipped (robot's view while dragging)."""
+    trace: Trace | None = None
+    """The critical points' paths over k_t (the scene's field), when asked for."""
+    trace_ms: float = 0.0
+    """Time the trace took (0 when the last frame's was used again)."""
+    trace_for: tuple[Scene, TraceSpec] | None = None
+    """What the trace was computed for: (:func:`trace_key`, spec)."""
 
 
 def _human_state(scene: Scene, human: HumanNow | None) -> hm.HumanState | None:
@@ -158,7 +171,8 @@ def compute_frame(req: FieldRequest) -> FieldFrame:
 
     The scene's view shows the scene's field with the human's term where the human is
     now; the robot's view the command field its robot follows (sensor range and fade,
-    the human as goal or obstacle with its speed term), its traps flagged."""
+    the human as goal or obstacle with its speed term), its traps flagged. The trace (of
+    the scene's field, over k_t) passes through the scene's critical points shown."""
     t0 = time.perf_counter()
     scene = req.scene
     hs = _human_state(scene, req.human)
@@ -199,11 +213,22 @@ def compute_frame(req: FieldRequest) -> FieldFrame:
     probe = FieldProbe(f, sensed)
     arrows, arrow_rgb = (_arrows(probe, mesh.height, scene) if req.arrows
                          else (np.zeros((0, 2, 3), np.float32), np.zeros((0, 3), np.uint8)))
+    trace, trace_ms, trace_for = None, 0.0, None
+    if req.trace is not None:
+        t1 = time.perf_counter()
+        trace_for = (trace_key(scene, human_xy), req.trace)
+        # the points drawn, when they are the scene field's (not the robot's view)
+        known = [(c.position, c.kind) for c in crit] if sensed is None else []
+        trace, computed = frame_trace(trace_for[0], req.trace, scene.field.k_t, known,
+                                      req.trace_reuse)
+        if computed:
+            trace_ms = 1e3 * (time.perf_counter() - t1)
     return FieldFrame(field=f, probe=probe, height=mesh.height, surface_glb=surface_glb(mesh),
                       nx=nx, ny=ny, line_points=pts, line_colors=rgb, line_speeds=speeds,
                       critical=crit,
                       rest_annuli=rings, arrow_points=arrows, arrow_colors=arrow_rgb,
-                      compute_ms=1e3 * (time.perf_counter() - t0), critical_done=req.critical)
+                      compute_ms=1e3 * (time.perf_counter() - t0), critical_done=req.critical,
+                      trace=trace, trace_ms=trace_ms, trace_for=trace_for)
 
 
 def _arrows(probe: FieldProbe, hm: HeightMap, scene: Scene

@@ -2,7 +2,8 @@
 
 Callers (the loop) pass already-computed arrays; nothing here computes the field except
 cheap heights of single objects. Node names: ``/field/*`` surface, streamlines, arrows;
-``/critical`` markers and labels; ``/inspect`` the close-up; ``/objects`` obstacles, goal,
+``/critical`` markers and labels; ``/trace`` the critical points' paths over k_t;
+``/inspect`` the close-up; ``/objects`` obstacles, goal,
 human, robot start; ``/robot`` the simulated robot, trail and sensor circle.
 """
 
@@ -22,6 +23,7 @@ from app.sandbox.labels import Placement
 from app.sandbox.simulation import Pose
 from app.sandbox.surface import HeightMap, SurfaceMesh, surface_glb
 from qhcore import robots as rb
+from qhcore.continuation import Trace
 from qhcore.scene import Robot, Scene
 
 KIND_RGB: dict[str, tuple[int, int, int]] = {
@@ -457,3 +459,99 @@ def draw_robot(api: viser.SceneApi, nodes: RobotNodes, pose: Pose, z: float,
             thickness=2.0 if presentation else 1.0, thickness_units="screen")
     if human is not None and human_node is not None:
         human_node.position = (human[0], human[1], human_z)
+
+
+@dataclass
+class TraceNodes:
+    """The k_t trace's handles: its paths, the points at the current k_t, the events."""
+
+    frame: viser.FrameHandle | None = None
+    paths: viser.LineSegmentsHandle | None = None
+    now: viser.PointCloudHandle | None = None
+    events: list[viser.IcosphereHandle] = field(default_factory=list)
+    event_labels: list[viser.LabelHandle] = field(default_factory=list)
+    key: object = None
+    n_segments: int = 0
+
+
+EVENT_RGB = (230, 0, 230)
+"""Events of the trace (a saddle and a node meeting, two saddles meeting) are magenta."""
+
+
+def event_text(kind: str, value: float) -> str:
+    return f"{kind}: k_t = {value:.3f}"
+
+
+def trace_segments(trace: Trace, hm: HeightMap, extent: float,
+                   lift: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None
+                   ) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """Every branch's path as segments on the surface (a hair above it and above the
+    bodies' tops): (M, 2, 3) points and (M, 2, 3) RGB by the branch's kind."""
+    segs, cols = [], []
+    for b in trace.branches:
+        if len(b.values) < 2:
+            continue
+        p = b.positions
+        z = hm.z_at(p) + 0.006 * extent
+        if lift is not None:
+            z = np.maximum(z, lift(p))
+        xyz = np.c_[p, z]
+        segs.append(np.stack((xyz[:-1], xyz[1:]), axis=1))
+        cols.append(np.broadcast_to(np.array(KIND_RGB.get(b.kind, (200, 200, 200)),
+                                             dtype=np.uint8), (len(p) - 1, 2, 3)))
+    if not segs:
+        return np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8)
+    return (np.concatenate(segs).astype(np.float32), np.concatenate(cols).astype(np.uint8))
+
+
+def draw_trace(api: viser.SceneApi, nodes: TraceNodes, trace: Trace | None, hm: HeightMap,
+               k_t: float, extent: float, visible: bool, *, font: float = 1.0,
+               lift: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
+               placements: Sequence[Placement] | None = None) -> None:
+    """The trace over the surface: paths coloured by kind, a white dot on each path at the
+    current k_t, each event a magenta marker with its label (``placements``: the labels'
+    anchors and visibility from :func:`app.sandbox.labels.declutter`, else all shown)."""
+    if trace is None or not visible:
+        if nodes.frame is not None:
+            nodes.frame.visible = False
+        return
+    key = (id(trace), id(hm), round(font, 2),
+           None if placements is None else tuple((p.anchor, p.visible) for p in placements))
+    if nodes.frame is None or key != nodes.key:
+        nodes.key = key
+        _drop(nodes.frame)
+        nodes.frame = api.add_frame("/trace", show_axes=False)
+        seg, rgb = trace_segments(trace, hm, extent, lift)
+        nodes.n_segments = len(seg)
+        nodes.paths = api.add_line_segments("/trace/paths", seg, rgb, thickness=3.0,
+                                            thickness_units="screen") if len(seg) else None
+        nodes.events, nodes.event_labels = [], []
+        for i, e in enumerate(trace.events):
+            xy = e.position.reshape(1, 2)
+            z = hm.z_at(xy) + 0.01 * extent
+            if lift is not None:
+                z = np.maximum(z, lift(xy))
+            nodes.events.append(api.add_icosphere(
+                f"/trace/e{i}", radius=0.011 * extent, color=EVENT_RGB,
+                position=(float(e.position[0]), float(e.position[1]), float(z[0])),
+                subdivisions=1))
+            shown = placements is None or (i < len(placements) and placements[i].visible)
+            anchor = placements[i].anchor if placements is not None and i < len(placements) \
+                else "bottom-center"
+            nodes.event_labels.append(api.add_label(
+                f"/trace/e{i}/label", event_text(e.kind, e.value), position=(0.0, 0.0, 0.0),
+                font_screen_scale=font, anchor=anchor,  # type: ignore[arg-type]
+                visible=shown))
+        nodes.now = None
+    nodes.frame.visible = True
+    now = trace.at(k_t)
+    if now:
+        p = np.array([q for _, q in now], dtype=np.float64)
+        z = hm.z_at(p) + 0.014 * extent
+        if lift is not None:
+            z = np.maximum(z, lift(p) + 0.004 * extent)
+        pts = np.c_[p, z].astype(np.float32)
+        nodes.now = api.add_point_cloud("/trace/now", pts, np.full((len(p), 3), 255, np.uint8),
+                                        point_size=0.022 * extent, point_shape="circle")
+    elif nodes.now is not None:
+        nodes.now.visible = False

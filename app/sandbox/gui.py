@@ -62,6 +62,10 @@ class GuiHandles:
     """Overview, Top view."""
     presentation: viser.GuiCheckboxHandle
     tracers: viser.GuiCheckboxHandle
+    trace: viser.GuiCheckboxHandle
+    """Trace k_t: the critical points' paths over the slider's range."""
+    trace_plot: viser.GuiHtmlHandle
+    """The trace's x and y against k_t, the current k_t dashed (shown with the trace)."""
     probe: viser.GuiMarkdownHandle
     """Phi, v and |v| where the surface was last clicked."""
     key: viser.GuiHtmlHandle
@@ -168,6 +172,10 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
                                     hint="Bigger labels and lines for a projector; no gizmos")
     tracers = gui.add_checkbox("Tracer particles", False,
                                hint="Particles flowing with the field shown")
+    trace = gui.add_checkbox("Trace k_t", False,
+                             hint="Draw where every critical point goes as k_t runs over "
+                             "the slider's range, and where they meet and vanish")
+    trace_plot = gui.add_html("", visible=False)
     probe = gui.add_markdown("_Click the surface to probe Phi and v there._")
     key = gui.add_html("")
     with gui.add_folder("Lesson", visible=False) as lesson_folder:
@@ -235,7 +243,8 @@ def build_gui(gui: viser.GuiApi, scene: Scene, scene_key: str) -> GuiHandles:
             )
     return GuiHandles(
         sim_buttons=sim_buttons, k_t=k_t, banner=banner, camera_buttons=camera_buttons,
-        presentation=presentation, tracers=tracers, probe=probe, key=key,
+        presentation=presentation, tracers=tracers, trace=trace, trace_plot=trace_plot,
+        probe=probe, key=key,
         lesson_folder=lesson_folder, lesson_text=lesson_text, lesson_nav=lesson_nav,
         scene_select=scene_select, description=description, upload=upload,
         download=download, message=message, target_select=target_select, position=position,
@@ -523,6 +532,7 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
 
     h.presentation.on_update(user(lambda v: state.set_view(presentation=bool(v))))
     h.tracers.on_update(user(lambda v: state.set_view(tracers=bool(v))))
+    h.trace.on_update(user(lambda v: state.set_view(trace=bool(v))))
     h.time_scale.on_update(user(lambda v: state.control_sim(time_scale=float(v))))
 
     def on_target(v: str) -> None:
@@ -682,6 +692,8 @@ def sync_view(h: GuiHandles, view: ViewParams, time_scale: float) -> None:
     _put(h.show_streamlines, view.show_streamlines)
     _put(h.show_arrows, view.show_arrows)
     _put(h.obstacle_style, view.obstacle_style)
+    _put(h.tracers, view.tracers)
+    _put(h.trace, view.trace)
 
 
 def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> None:

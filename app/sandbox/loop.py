@@ -50,6 +50,14 @@ from app.sandbox.safe_text import plain_text
 from app.sandbox.simulation import Pose, SimRunner
 from app.sandbox.state import SandboxState, Snapshot
 from app.sandbox.surface import HeightMap, local_surface
+from app.sandbox.trace import (
+    MAX_TRACE_OBSTACLES,
+    TRACE_DRAG,
+    TRACE_IDLE,
+    too_many_html,
+    trace_key,
+    trace_plot_svg,
+)
 from app.sandbox.tracers import Tracers
 from qhcore import robots as rb
 from qhcore.field import inside_obstacles, potential
@@ -124,6 +132,14 @@ class LoopStats:
     """The time span the plots show, s."""
     tracers: int = 0
     """Tracer frames drawn."""
+    label_texts: list[str] = field(default_factory=list)
+    """The texts of :attr:`label_boxes` (the critical points', then the trace's events)."""
+    trace_branches: int = 0
+    """Paths the k_t trace drew (0: no trace shown)."""
+    trace_events: list[tuple[str, float]] = field(default_factory=list)
+    """The trace's events drawn: (kind, k_t)."""
+    trace_ms: float = 0.0
+    """What the last computed trace cost (0 when it came from a worker's cache)."""
 
 
 class SandboxLoop(threading.Thread):
@@ -144,6 +160,7 @@ class SandboxLoop(threading.Thread):
         self.robot_nodes = draw.RobotNodes()
         self.object_nodes = draw.ObjectNodes()
         self.critical_nodes = draw.CriticalNodes()
+        self.trace_nodes = draw.TraceNodes()
         self.axis_nodes = AxisNodes()
         self.gizmos = Gizmos()
         self.runner = SimRunner(state.scene)
@@ -299,10 +316,20 @@ class SandboxLoop(threading.Thread):
                                                    self.pool.busy_tabs())
         surface = v.surface if v.surface != "robot" or snap.scene.robot is not None \
             else "log_speed"
+        human = self.runner.human_now()
+        spec, reuse = None, None
+        if v.trace and len(snap.scene.obstacles) <= MAX_TRACE_OBSTACLES:
+            busy = snap.dragging or (snap.sim.playing and snap.scene.human is not None)
+            spec = TRACE_DRAG if busy else TRACE_IDLE
+            last = self.result
+            if last is not None and last.trace_for is not None and last.trace_for[1] == spec \
+                    and last.trace_for[0] == trace_key(snap.scene, None if human is None
+                                                       else human[0]):
+                reuse = last.trace  # the same scene but for k_t: the trace holds
         req = FieldRequest(snap.scene, n_vertices, surface, v.height_scale, density,
-                           human=self.runner.human_now(),
+                           human=human,
                            critical=not (snap.dragging and surface == "robot"),
-                           arrows=v.show_arrows)
+                           arrows=v.show_arrows, trace=spec, trace_reuse=reuse)
         self._field_human = req.human
         self._field_time = time.monotonic()
         worker, self._reserved = self._reserved, None  # the pool gives it back
@@ -376,8 +403,14 @@ class SandboxLoop(threading.Thread):
         z = res.height.z_at(xy) + 0.01 * snap.scene.extent if len(xy) else np.zeros(0)
         z = np.maximum(z, self._lift(snap, xy)) if len(xy) else z
         placements = None
+        texts: list[str] = []
+        trace = res.trace if snap.view.trace else None
+        events = list(trace.events) if trace is not None else []
+        ev_xy = np.array([e.position for e in events], dtype=np.float64).reshape(-1, 2)
+        ev_xyz = np.c_[ev_xy, res.height.z_at(ev_xy) + 0.01 * snap.scene.extent] \
+            if events else np.zeros((0, 3))
         cams = [c.camera for c in self.target.clients() if c.camera.update_timestamp]
-        if cams and len(xy):
+        if cams and (len(xy) or events):
             cam = cams[0]
             view = CameraView(tuple(cam.position), tuple(cam.look_at),
                               tuple(cam.up_direction), float(cam.fov),
@@ -390,19 +423,41 @@ class SandboxLoop(threading.Thread):
             ax_px, ax_front = view.project(np.array([a.position for a in specs]))
             blocked += [label_box(p, a.text, AXIS_FONT * font, a.anchor)
                         for a, p, f in zip(specs, ax_px, ax_front, strict=True) if f]
-            placements = declutter(np.c_[xy, z + marker_px], draw.label_texts(res.critical),
-                                   draw.label_priority(res.critical), view, font,
-                                   blocked=blocked)
+            texts, prio = draw.label_texts(res.critical), draw.label_priority(res.critical)
+            pts = np.c_[xy, z + marker_px].reshape(-1, 3)
+            if events:
+                # the trace's events take part: their labels never cover a point's
+                pts = np.concatenate((pts, ev_xyz + np.array([0.0, 0.0, marker_px])))
+                texts += [draw.event_text(e.kind, e.value) for e in events]
+                prio += [1] * len(events)
+            placements = declutter(pts, texts, prio, view, font, blocked=blocked)
             self.stats.blocked_boxes = blocked
+        n_crit = len(res.critical)
         draw.draw_critical(self.target.scene, self.critical_nodes, res.critical, res.height,
-                           snap.scene.extent, font=font, placements=placements,
+                           snap.scene.extent, font=font,
+                           placements=None if placements is None else placements[:n_crit],
                            lift=lambda p: self._lift(snap, p))
+        draw.draw_trace(self.target.scene, self.trace_nodes, trace, res.height,
+                        snap.scene.field.k_t, snap.scene.extent,
+                        visible=trace is not None and snap.inspect_index is None, font=font,
+                        lift=lambda p: self._lift(snap, p),
+                        placements=None if placements is None else placements[n_crit:])
+        self.gui.trace_plot.visible = snap.view.trace
+        if snap.view.trace:
+            n_obstacles = len(snap.scene.obstacles)
+            _set_content(self.gui.trace_plot, too_many_html(n_obstacles)
+                         if n_obstacles > MAX_TRACE_OBSTACLES else trace_plot_svg(
+                             trace, snap.scene.field.k_t, busy=snap.dragging))
+        self.stats.trace_events = [(e.kind, e.value) for e in events]
+        self.stats.trace_branches = len(trace.branches) if trace is not None else 0
+        self.stats.trace_ms = res.trace_ms
         if self.critical_nodes.frame is not None:
             self.critical_nodes.frame.visible = snap.inspect_index is None
         self.stats.font = font
         self.stats.label_visible = [lab.visible for lab in self.critical_nodes.labels]
         self.stats.label_boxes = [p.box if p.visible else None for p in placements] \
             if placements is not None else []
+        self.stats.label_texts = texts if placements is not None else []
         mode = snap.view.surface if snap.view.surface != "robot" or \
             snap.scene.robot is not None else "log_speed"
         _set_content(self.gui.key, key_html(mode, res.height, res.line_speeds

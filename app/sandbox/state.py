@@ -50,6 +50,8 @@ class ViewParams:
     """Projector mode: bigger labels and lines, no gizmos."""
     tracers: bool = False
     """Tracer particles flowing with the field shown."""
+    trace: bool = False
+    """Trace k_t: the critical points' paths over the k_t slider's range."""
 
 
 @dataclass
@@ -363,6 +365,8 @@ class SandboxState:
             changes["show_streamlines"] = step.streamlines
         if step.tracers is not None:
             changes["tracers"] = step.tracers
+        if step.trace is not None:
+            changes["trace"] = step.trace
         if changes:
             self.view = replace(self.view, **changes)  # type: ignore[arg-type]
         if step.camera is not None:

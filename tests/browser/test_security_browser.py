@@ -197,7 +197,8 @@ def test_shipped_description_renders_its_markdown(tab: Any) -> None:
     box.wait_for()
     bold = box.locator("strong, b").filter(has_text="0.2 m apart")
     assert bold.count() >= 1
-    assert box.locator("li").count() == 3
+    want = sb.state.scene.description.count("\n* ")  # its bullet list, as written
+    assert want >= 3 and box.locator("li").count() == want
     assert "**" not in box.inner_text()
 
 

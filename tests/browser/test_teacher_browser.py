@@ -366,7 +366,7 @@ def test_probe_tracers_and_the_lesson(teacher: Any, ui: Any) -> None:
     choose_scene(page, sb, "lesson_saddle_points")
     ui.wait_for(lambda: sb.state.lesson and sb.state.lesson_step == 0
                 and sb.state.scene_key == "fig1_two_obstacles_kt0", what="the lesson's step 1")
-    folder = page.get_by_text("Lesson: step 1 of 8")
+    folder = page.get_by_text("Lesson: step 1 of 9")
     folder.first.wait_for()
     assert page.get_by_text("1. Two close obstacles make a saddle").first.is_visible()
     next_button = page.get_by_role("button", name="Next")
