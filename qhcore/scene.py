@@ -470,20 +470,26 @@ def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: st
         raise SceneError(f"{source}: <file>: invalid JSON: {err}") from None
     except RecursionError:
         raise SceneError(f"{source}: <file>: nested too deeply to be a scene") from None
+    except ValueError as err:
+        # Python refuses integers of more than 4300 digits (int_max_str_digits) while
+        # decoding: a number no scene needs.
+        raise SceneError(f"{source}: <file>: a number in it is too long "
+                         f"({_shown(str(err), 80)})") from None
     return parse_scene(data, source)
 
 
 def load_scene(path: str | Path) -> Scene:
     """Load a ``.toml`` or ``.json`` scene file."""
     path = Path(path)
+    shown = _shown(str(path), 120)  # (a file name can hold newlines and be 4 kB long)
     suffix = path.suffix.lower()
     if suffix not in (".toml", ".json"):
-        raise SceneError(f"{path}: <file>: expected a .toml or .json scene file")
+        raise SceneError(f"{shown}: <file>: expected a .toml or .json scene file")
     try:
         text = path.read_bytes()
-    except OSError as err:
-        raise SceneError(f"{path}: <file>: {err.strerror or err}") from None
-    return parse_scene_text(text, "toml" if suffix == ".toml" else "json", str(path))
+    except (OSError, ValueError) as err:  # (ValueError: a NUL in the name)
+        raise SceneError(f"{shown}: <file>: {getattr(err, 'strerror', None) or err}") from None
+    return parse_scene_text(text, "toml" if suffix == ".toml" else "json", shown)
 
 
 def scene_to_dict(scene: Scene) -> dict[str, Any]:
@@ -526,13 +532,18 @@ def scenes_in_lesson_order(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
 def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Scene:
     """Load a scene by file path, or by a static scene's file stem (``fig1_two_obstacles``)."""
     path = Path(name_or_path)
-    if path.is_file():
+    try:
+        is_file = path.is_file()
+    except (OSError, ValueError):  # a name too long for the file system, a NUL in it
+        is_file = False
+    if is_file:
         return load_scene(path)  # names the file, and refuses other suffixes
     for candidate in list_static_scenes(directory):
         if candidate.stem == name_or_path or candidate.name == name_or_path:
             return load_scene(candidate)
     names = ", ".join(p.stem for p in list_static_scenes(directory))
-    raise SceneError(f"{name_or_path}: <file>: no such scene file or static scene ({names})")
+    raise SceneError(f"{_shown(name_or_path, 120)}: <file>: no such scene file or static scene "
+                     f"({names})")
 
 
 def write_json_schema(path: Path = STATIC_SCENES_DIR / "scene.schema.json") -> None:

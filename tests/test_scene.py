@@ -255,3 +255,25 @@ def test_robot_body_noise_and_seed_keys() -> None:
     assert {"front_overhang", "rear_overhang", "body_width", "wheel_width", "max_accel",
             "sensor_noise"} <= set(props)
     assert "units/s^2" in props["max_accel"]["description"]
+
+
+@pytest.mark.parametrize(("fmt", "text"), [
+    ("json", '{"name": "x", "bounds": [[0, 0], [1, 1]], "field": {"k_t": ' + "9" * 5000 + "}}"),
+    ("toml", 'name = "x"\nbounds = [[0, 0], [1, 1]]\n[field]\nk_t = ' + "9" * 5000 + "\n"),
+])
+def test_a_5000_digit_number_is_a_one_line_scene_error(fmt: str, text: str) -> None:
+    with pytest.raises(SceneError, match="a number in it is too long") as err:
+        parse_scene_text(text, fmt, f"up.{fmt}")  # type: ignore[arg-type]
+    assert "\n" not in str(err.value) and len(str(err.value)) < 200
+
+
+@pytest.mark.parametrize("name", ["x" * 5000 + ".toml", "x" * 5000, "\x00bad.toml",
+                                  "a\nb.toml", "y" * 300 + "/z.json"])
+def test_file_names_too_long_or_odd_are_one_line_scene_errors(name: str) -> None:
+    with pytest.raises(SceneError) as err:
+        resolve_scene(name)
+    msg = str(err.value)
+    assert "\n" not in msg and len(msg) < 600 and "<file>" in msg
+    with pytest.raises(SceneError) as err2:
+        load_scene(name if name.endswith((".toml", ".json")) else name + ".toml")
+    assert "\n" not in str(err2.value) and len(str(err2.value)) < 400

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -120,6 +120,18 @@ class GuiHandles:
     time_scale: viser.GuiSliderHandle[float]
     sim_status: viser.GuiMarkdownHandle
     plots: PlotHandles
+
+
+def gui_inputs(h: GuiHandles) -> list[Any]:
+    """Every control of the panel a client can set (what :mod:`app.sandbox.inbound`
+    checks)."""
+    out = []
+    for f in fields(h):
+        v = getattr(h, f.name)
+        if isinstance(v, viser.GuiInputHandle | viser.GuiButtonHandle | viser.GuiButtonGroupHandle
+                      | viser.GuiUploadButtonHandle):
+            out.append(v)
+    return out
 
 
 STEP_S = 0.5
@@ -271,13 +283,33 @@ def load_upload(name: str, content: bytes) -> Scene:
     ...
     qhcore.scene.SceneError: a.txt: <file>: expected a .toml or .json scene file
     """
-    suffix = Path(name).suffix.lower()
+    suffix = Path(name[-16:]).suffix.lower()  # (the name is the client's: any length)
+    name = shown_name(name)
     if suffix not in (".toml", ".json"):
         raise SceneError(f"{name}: <file>: expected a .toml or .json scene file")
     if len(content) > MAX_UPLOAD_BYTES:
         raise SceneError(f"{name}: <file>: {len(content) / 1e6:.1f} MB is over the "
                          f"{MAX_UPLOAD_BYTES / 1e6:.1f} MB limit for scene files")
     return parse_scene_text(content, "toml" if suffix == ".toml" else "json", name)
+
+
+MAX_SHOWN_NAME = 120
+"""Longest file name a message shows (a browser may send a 5,000-character name)."""
+
+
+def shown_name(name: str) -> str:
+    """An uploaded file's name as messages show it: control characters escaped, at most
+    :data:`MAX_SHOWN_NAME` characters (the middle elided: the suffix stays visible).
+
+    >>> shown_name("a" * 200 + ".toml")[-12:], len(shown_name("a" * 200 + ".toml"))
+    ('aaaaaaa.toml', 120)
+    """
+    if not name.isprintable():
+        name = name.encode("unicode_escape").decode("ascii")
+    if len(name) <= MAX_SHOWN_NAME:
+        return name
+    keep = (MAX_SHOWN_NAME - 3) // 2
+    return name[:keep] + "..." + name[-(MAX_SHOWN_NAME - 3 - keep):]
 
 
 def limit_uploads(gui: viser.GuiApi, upload: viser.GuiUploadButtonHandle,
@@ -304,7 +336,7 @@ def limit_uploads(gui: viser.GuiApi, upload: viser.GuiUploadButtonHandle,
         gui._websock_interface.queue_message(_messages.FileTransferPartAck(
             source_component_uuid=uuid, transfer_uuid=msg.transfer_uuid,
             transferred_bytes=max(msg.size_bytes, 0), total_bytes=max(msg.size_bytes, 0)))
-        name = Path(msg.filename).name or "upload"
+        name = shown_name(Path(msg.filename).name or "upload")
         state.set_message(f"Upload rejected: {name}: {msg.size_bytes / 1e6:.1f} MB is over "
                           f"the {MAX_UPLOAD_BYTES / 1e6:.1f} MB limit for scene files; the "
                           "current scene is kept.")
@@ -468,9 +500,10 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
     @h.upload.on_upload
     def _(event: viser.GuiEvent[viser.GuiUploadButtonHandle]) -> None:
         f = event.target.value
-        name = Path(f.name).name or "upload"
+        full = Path(f.name).name or "upload"
+        name = shown_name(full)
         try:
-            scene = load_upload(name, f.content)
+            scene = load_upload(full, f.content)
         except SceneError as err:
             state.set_message(f"Upload rejected: {err}; the current scene is kept.")
             return
@@ -500,7 +533,8 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
     @h.inspect.on_click
     def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         v = h.critical_select.value
-        state.inspect(None if v == "-" else int(v.split(":")[0]))
+        head = v.split(":")[0]
+        state.inspect(int(head) if head.isdigit() else None)  # ("-": nothing to inspect)
 
     def on_sim(event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         if event.client is None:

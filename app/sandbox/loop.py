@@ -546,7 +546,8 @@ class SandboxLoop(threading.Thread):
         res = self.result
         api = self.target.scene
         idx = snap.inspect_index
-        point = res.critical[idx] if idx is not None and idx < len(res.critical) else None
+        point = res.critical[idx] if idx is not None and 0 <= idx < len(res.critical) \
+            else None
         inspecting = point is not None
         if self.field_nodes.surface is not None:
             self.field_nodes.surface.visible = not inspecting

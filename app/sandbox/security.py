@@ -146,6 +146,9 @@ class AccessPolicy:
     """``localhost`` and this machine's names."""
     refusals: list[str] = field(default_factory=list, compare=False)
     """The last refusal reasons (a short log for tests and the console)."""
+    gate: Callable[[Any], Any] | None = field(default=None, compare=False)
+    """Checks each incoming message's bytes: returns what to pass on, or None to drop it
+    (:class:`app.sandbox.inbound.InboundGate`)."""
 
     @classmethod
     def from_allow_origin(cls, entries: tuple[str, ...] = ()) -> AccessPolicy:
@@ -213,7 +216,8 @@ class AccessPolicy:
                 return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {reason}\n")
             if (request.headers.get("Upgrade") or "").lower() == "websocket":
                 connection.protocol.max_message_size = MAX_INCOMING_MESSAGE_BYTES
-                connection.recv = _throttled(connection.recv)  # type: ignore[method-assign]
+                connection.recv = _throttled(  # type: ignore[method-assign]
+                    connection.recv, lambda raw: raw if self.gate is None else self.gate(raw))
             return None if inner is None else inner(connection, request)
 
         return process_request
@@ -226,24 +230,29 @@ MESSAGE_BURST = 600
 """Messages a client may send at once before the rate applies."""
 
 
-def _throttled(recv: Callable[..., Any]) -> Callable[..., Any]:
+def _throttled(recv: Callable[..., Any],
+               gate: Callable[[Any], Any] = lambda raw: raw) -> Callable[..., Any]:
     """A connection's ``recv`` behind a token bucket: beyond :data:`MESSAGES_PER_S` the
     server waits before reading that connection's next message, so a flooding client is
-    slowed by TCP back-pressure while every other connection is read as usual."""
+    slowed by TCP back-pressure while every other connection is read as usual. Each
+    message then passes ``gate`` (a dropped one counts against the bucket all the same)."""
     tokens = float(MESSAGE_BURST)
     last = time.monotonic()
 
     async def recv_throttled(*args: Any, **kwargs: Any) -> Any:
         nonlocal tokens, last
-        message = await recv(*args, **kwargs)
-        now = time.monotonic()
-        tokens = min(float(MESSAGE_BURST), tokens + (now - last) * MESSAGES_PER_S)
-        last = now
-        if tokens < 1.0:
-            await asyncio.sleep((1.0 - tokens) / MESSAGES_PER_S)
-            tokens, last = 1.0, time.monotonic()
-        tokens -= 1.0
-        return message
+        while True:
+            message = await recv(*args, **kwargs)
+            now = time.monotonic()
+            tokens = min(float(MESSAGE_BURST), tokens + (now - last) * MESSAGES_PER_S)
+            last = now
+            if tokens < 1.0:
+                await asyncio.sleep((1.0 - tokens) / MESSAGES_PER_S)
+                tokens, last = 1.0, time.monotonic()
+            tokens -= 1.0
+            message = gate(message)
+            if message is not None:
+                return message
 
     return recv_throttled
 

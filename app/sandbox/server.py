@@ -17,7 +17,7 @@ import signal
 import socket
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 
@@ -26,7 +26,8 @@ import viser
 from app.sandbox.allocator import keep_freed_memory
 from app.sandbox.camera import fly, overview_pose
 from app.sandbox.compute import ComputePool
-from app.sandbox.gui import GuiHandles, build_gui, connect, limit_uploads
+from app.sandbox.gui import GuiHandles, build_gui, connect, gui_inputs, limit_uploads
+from app.sandbox.inbound import InboundGate
 from app.sandbox.loop import DrawTarget, SandboxLoop
 from app.sandbox.security import AccessPolicy, disable_share_tunnel, guarded_websockets
 from app.sandbox.state import SandboxState
@@ -90,6 +91,8 @@ class SandboxServer:
             self.policy = AccessPolicy.from_allow_origin(allow_origins)
         except ValueError as err:
             raise ServeError(str(err)) from None
+        self.gate = InboundGate()
+        self.policy = replace(self.policy, gate=self.gate)
         _check_port(host, port)
         self.shared = shared
         with guarded_websockets(self.policy):
@@ -137,6 +140,11 @@ class SandboxServer:
                              selected=0 if self.scene.obstacles else None)
         handles = build_gui(gui_api, self.scene, self.scene_key)
         connect(handles, state)
+
+        def refuse(text: str) -> None:
+            state.set_message(text)
+            state.mark("gui")  # the panel shows the value that holds again
+        self.gate.register(gui_inputs(handles), refuse)
         limit_uploads(gui_api, handles.upload, state)
         target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
                             clients=clients, flush=flush)  # type: ignore[arg-type]
@@ -169,6 +177,7 @@ class SandboxServer:
         with self._lock:
             sb = self.sandboxes.pop(client.client_id, None)
         if sb is not None:
+            self.gate.forget(gui_inputs(sb.gui))
             sb.close()
         self.pool.forget(client.client_id)
 
