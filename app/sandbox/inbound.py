@@ -143,6 +143,7 @@ class InboundGate:
                 clamped = round(clamped)
             if clamped != value:
                 updates["value"] = clamped
+                _echo(h, clamped)
                 return msgspec.msgpack.encode(msg)
             return raw
         if isinstance(h, viser.GuiVector2Handle | viser.GuiVector3Handle):
@@ -166,7 +167,19 @@ class InboundGate:
     def _refuse(self, ctl: _Control, label: str, why: str) -> None:
         self._drop("GuiUpdateMessage", f"{label}: {why}")
         ctl.refuse(f"Ignored {label}: {why}.")
+        if not isinstance(ctl.handle, viser.GuiButtonHandle | viser.GuiUploadButtonHandle):
+            _echo(ctl.handle, ctl.handle.value)
         return None
+
+
+def _echo(handle: Any, value: object) -> None:
+    """Send a control's value to the pages that show it. The sender's page shows what
+    was typed (viser echoes nothing back to it, and its setter skips a value the handle
+    already holds), so after a clamp or a refusal it is told the value that holds."""
+    from viser._messages import GuiUpdateMessage
+
+    impl = handle._impl
+    impl.gui_api._websock_interface.queue_message(GuiUpdateMessage(impl.uuid, {"value": value}))
 
 
 def _camera(msg: dict[str, Any]) -> str | None:

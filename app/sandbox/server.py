@@ -141,10 +141,7 @@ class SandboxServer:
         handles = build_gui(gui_api, self.scene, self.scene_key)
         connect(handles, state)
 
-        def refuse(text: str) -> None:
-            state.set_message(text)
-            state.mark("gui")  # the panel shows the value that holds again
-        self.gate.register(gui_inputs(handles), refuse)
+        self.gate.register(gui_inputs(handles), state.set_message)
         limit_uploads(gui_api, handles.upload, state)
         target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
                             clients=clients, flush=flush)  # type: ignore[arg-type]
