@@ -38,10 +38,19 @@ from pydantic import (
 )
 
 __all__ = [
+    "LIMITS",
+    "MAX_ASPECT",
+    "MAX_DESCRIPTION",
+    "MAX_FILE_BYTES",
     "MAX_LESSON_STEPS",
     "MAX_MAGNITUDE",
     "MAX_OBSTACLES",
+    "MAX_OFFSET",
+    "MAX_SIDE",
+    "MAX_SIM_STEPS",
     "MAX_WAYPOINTS",
+    "MIN_DT",
+    "MIN_SIDE",
     "STATIC_SCENES_DIR",
     "CameraPose",
     "FieldParams",
@@ -72,15 +81,55 @@ class SceneError(ValueError):
     """A scene that cannot be used; ``str(err)`` is one line naming the source and the key."""
 
 
+# -- limits -------------------------------------------------------------------------------
+# What a scene may ask for, refused with a one-line SceneError before any expensive work
+# (README, "Limits", lists them with their reasons; the JSON Schema carries them too).
+
+MAX_FILE_BYTES = 1 << 20
+"""Largest scene file, bytes (1 MiB): an upload or a file is refused unread beyond it."""
 MAX_OBSTACLES = 200
 """Most obstacles a scene may have (the sandbox draws every one on every update)."""
 MAX_WAYPOINTS = 1000
 """Most waypoints a human may have."""
 MAX_LESSON_STEPS = 50
 """Most steps a lesson may have."""
+MAX_DESCRIPTION = 20_000
+"""Longest description, characters (the panel renders it as markdown on every load)."""
 MAX_MAGNITUDE = 1e9
 """Largest |value| a scene number may have: beyond it products in the field (q / r^2 near
 a centre, the Jacobian's squares) could overflow, so such input is refused up front."""
+MIN_SIDE = 1e-3
+"""Shortest side of the bounds, units: lengths of a scene scale with it (goal.k is
+1/units^2), and below 1e-3 they would run into MAX_MAGNITUDE and the absolute floors
+(1e-9, 1e-12) the numerics keep."""
+MAX_SIDE = 1e5
+"""Longest side of the bounds, units: with :data:`MAX_OFFSET` every coordinate of the
+bounds stays within 1e8, well inside MAX_MAGNITUDE (the field is scale-free: a larger
+scene is the same scene in another unit)."""
+MAX_ASPECT = 100.0
+"""Largest ratio of the bounds' sides (a 3 x 300 corridor): the surface grid keeps square
+cells, so its 25600 vertices still give 16 rows across the short side (8 while many tabs
+are busy); beyond it the short side would be a few cells and show nothing."""
+MAX_OFFSET = 1000.0
+"""The bounds lie within this many times their longer side of the origin (every |x|, |y|
+of the bounds <= MAX_OFFSET * extent). The browser draws in float32 (24-bit mantissa):
+at 1000 extents from the origin a coordinate still resolves 1/8000 of the extent, below a
+pixel of the overview and a fifth of a surface cell; farther out the surface, the
+streamlines and the markers would visibly jitter (and the grid spacing fall to zero)."""
+MIN_DT = 1e-3
+"""Shortest simulation.dt, s: the sandbox's Step button runs 0.5 s of simulated time, at
+most 500 steps at this dt (the CLI's --dt may be shorter, within its step limits)."""
+MAX_SIM_STEPS = 10_000_000
+"""Most steps simulation.duration / simulation.dt may ask for (the CLI's hard cap; its
+interactive limit is lower, see :mod:`app.cli.common`)."""
+LIMITS: dict[str, float] = {
+    "max_file_bytes": MAX_FILE_BYTES, "max_obstacles": MAX_OBSTACLES,
+    "max_waypoints": MAX_WAYPOINTS, "max_lesson_steps": MAX_LESSON_STEPS,
+    "max_description_chars": MAX_DESCRIPTION, "max_magnitude": MAX_MAGNITUDE,
+    "min_side": MIN_SIDE, "max_side": MAX_SIDE, "max_aspect": MAX_ASPECT,
+    "max_offset": MAX_OFFSET, "min_dt": MIN_DT, "max_sim_steps": MAX_SIM_STEPS,
+}
+"""Every scene limit by name (the JSON Schema's ``x-limits``)."""
 
 
 def _finite(x: float) -> float:
@@ -216,7 +265,7 @@ class Human(_Frozen):
     position: Vec2
     speed: NonNegative = 1.0
     """Walking speed, units/s."""
-    waypoints: Annotated[tuple[Vec2, ...], Field(max_length=1000)] = ()
+    waypoints: Annotated[tuple[Vec2, ...], Field(max_length=MAX_WAYPOINTS)] = ()
     """Points walked through in order; the last is where the human stops."""
     follow_distance: Positive = 2.0
     """Beyond this distance, units, the human attracts the robot."""
@@ -249,10 +298,19 @@ class Simulation(_Frozen):
 
     duration: Positive = 30.0
     """Simulated time, s."""
-    dt: Positive = 0.01
-    """Fixed step, s."""
+    dt: Annotated[float, Field(ge=MIN_DT, description=(
+        f"Fixed step, s (at least {MIN_DT:g}; duration / dt at most {MAX_SIM_STEPS:.0e} "
+        "steps).")), AfterValidator(_finite)] = 0.01
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     """Seed of the sensor-noise generator (``robot.sensor_noise``); ``--seed`` overrides it."""
+
+    @model_validator(mode="after")
+    def _steps(self) -> Simulation:
+        steps = self.duration / self.dt
+        if steps > MAX_SIM_STEPS:
+            raise ValueError(f"dt: {self.duration:g} s in steps of {self.dt:g} s is {steps:.3g} "
+                             f"steps, over the limit of {MAX_SIM_STEPS:.0e}")
+        return self
 
 
 class CameraPose(_Frozen):
@@ -291,13 +349,52 @@ class LessonStep(_Frozen):
     """Play the simulation from where it is (True) or pause it (False)."""
 
 
+def bounds_problem(bounds: tuple[tuple[float, float], tuple[float, float]]) -> str:
+    """Why ``((xmin, ymin), (xmax, ymax))`` is outside the limits, or ``""``.
+
+    >>> bounds_problem(((0, 0), (300, 3)))
+    ''
+    >>> bounds_problem(((0, 0), (300, 2)))
+    'the sides are 300 x 2, an aspect ratio of 150 (at most 100)'
+    >>> bounds_problem(((1000, 1000), (1000.002, 1000.002)))[:62]
+    'they reach 1000 from the origin, over 1000 times their larger '
+    """
+    (x0, y0), (x1, y1) = bounds
+    if not (x0 < x1 and y0 < y1):
+        return f"need xmin < xmax and ymin < ymax, got {_pair(bounds)}"
+    w, h = x1 - x0, y1 - y0
+    lo, hi = min(w, h), max(w, h)
+    tol = 1 + 1e-9  # a side computed as xmax - xmin may miss a limit by a rounding error
+    if hi > MAX_SIDE * tol:
+        return f"the larger side is {hi:.6g}, over the limit of {MAX_SIDE:g}"
+    if lo * tol < MIN_SIDE:
+        return f"the smaller side is {lo:.6g}, under the limit of {MIN_SIDE:g}"
+    if hi > MAX_ASPECT * lo * tol:
+        return (f"the sides are {w:.6g} x {h:.6g}, an aspect ratio of {hi / lo:.6g} "
+                f"(at most {MAX_ASPECT:g})")
+    far = max(abs(x0), abs(x1), abs(y0), abs(y1))
+    if far > MAX_OFFSET * hi * tol:
+        return (f"they reach {far:.6g} from the origin, over {MAX_OFFSET:g} times their larger "
+                f"side ({hi:.6g}): move the scene nearer the origin (the view draws in float32)")
+    return ""
+
+
+def _pair(bounds: tuple[tuple[float, float], tuple[float, float]]) -> str:
+    (x0, y0), (x1, y1) = bounds
+    return f"[[{x0:g}, {y0:g}], [{x1:g}, {y1:g}]]"
+
+
 class Scene(_Frozen):
     """One scene file. ``bounds`` is ``((xmin, ymin), (xmax, ymax))`` in scene units."""
 
     name: Annotated[str, Field(min_length=1, max_length=200)]
-    description: Annotated[str, Field(max_length=20_000)] = ""
+    description: Annotated[str, Field(max_length=MAX_DESCRIPTION)] = ""
     """Markdown shown next to the scene in the sandbox."""
-    bounds: tuple[Vec2, Vec2]
+    bounds: Annotated[tuple[Vec2, Vec2], Field(description=(
+        "[[xmin, ymin], [xmax, ymax]], units. Limits: xmin < xmax, ymin < ymax; each side "
+        f"between {MIN_SIDE:g} and {MAX_SIDE:g}; the longer side at most {MAX_ASPECT:g} times "
+        f"the shorter; every coordinate within {MAX_OFFSET:g} times the longer side of the "
+        "origin."))]
     field: FieldParams = FieldParams()
     goal: Goal | None = None
     obstacles: Annotated[tuple[Obstacle, ...], Field(max_length=MAX_OBSTACLES)] = ()
@@ -309,9 +406,9 @@ class Scene(_Frozen):
 
     @model_validator(mode="after")
     def _consistent(self) -> Scene:
-        (x0, y0), (x1, y1) = self.bounds
-        if not (x0 < x1 and y0 < y1):
-            raise ValueError(f"bounds: need xmin < xmax and ymin < ymax, got {self.bounds}")
+        problem = bounds_problem(self.bounds)
+        if problem:
+            raise ValueError(f"bounds: {problem}")
         for i, ob in enumerate(self.obstacles):
             if self.goal is not None and _inside(ob, self.goal.position):
                 raise ValueError(f"goal.position: {self.goal.position} lies inside obstacles[{i}]")
@@ -480,9 +577,14 @@ def load_scene(path: str | Path) -> Scene:
     if suffix not in (".toml", ".json"):
         raise SceneError(f"{path}: <file>: expected a .toml or .json scene file")
     try:
-        text = path.read_bytes()
+        with path.open("rb") as fh:
+            # read one byte more than allowed: a larger file is refused without reading it all
+            text = fh.read(MAX_FILE_BYTES + 1)
     except OSError as err:
         raise SceneError(f"{path}: <file>: {err.strerror or err}") from None
+    if len(text) > MAX_FILE_BYTES:
+        raise SceneError(f"{path}: <file>: over the {MAX_FILE_BYTES / 2**20:g} MiB limit for "
+                         "scene files")
     return parse_scene_text(text, "toml" if suffix == ".toml" else "json", str(path))
 
 
@@ -501,6 +603,9 @@ def scene_json_schema() -> dict[str, Any]:
     schema = Scene.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "qh-sandbox scene"
+    # The limits that JSON Schema cannot say (file size, the bounds' shape, steps), as an
+    # annotation; maxItems / maxLength / minimum carry the others as well.
+    schema["x-limits"] = dict(LIMITS)
     return schema
 
 

@@ -255,3 +255,96 @@ def test_robot_body_noise_and_seed_keys() -> None:
     assert {"front_overhang", "rear_overhang", "body_width", "wheel_width", "max_accel",
             "sensor_noise"} <= set(props)
     assert "units/s^2" in props["max_accel"]["description"]
+
+
+# -- limits ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("bounds", "expected"),
+    [
+        ([[0, 0], [300.1, 3]], "an aspect ratio of 100.033 (at most 100)"),  # a wide corridor
+        ([[0, 0], [3, 300.1]], "an aspect ratio of 100.033 (at most 100)"),  # and a tall one
+        ([[0, 0], [1e-4, 1e-4]], "the smaller side is 0.0001, under the limit of 0.001"),
+        ([[-1, -1.2e6], [1, 1]], "the larger side is 1.2e+06, over the limit of 100000"),
+        ([[1000, 1000], [1000.002, 1000.002]], "they reach 1000 from the origin, over 1000"),
+        ([[-2e6, 0], [-1999999, 1]], "they reach 2e+06 from the origin, over 1000"),
+        ([[0, 0], [float("inf"), 1]], "bounds[1][0]: Input should be a finite number"),
+    ],
+)
+def test_bounds_outside_the_limits_are_one_line_errors_naming_bounds(
+        bounds: list[list[float]], expected: str) -> None:
+    with pytest.raises(SceneError) as err:
+        parse_scene({"name": "t", "bounds": bounds}, "f.toml")
+    message = str(err.value)
+    assert message.startswith("f.toml: bounds") and expected in message, message
+    assert "\n" not in message
+
+
+def test_bounds_at_the_limits_pass() -> None:
+    from qhcore.scene import MAX_ASPECT, MAX_OFFSET, MAX_SIDE, MIN_SIDE
+    from tests.limit_corners import CORNERS, corner_bounds
+
+    for corner in CORNERS:
+        b = corner_bounds(*corner)
+        assert parse_scene({"name": "t", "bounds": b}).bounds == b
+    # the limits themselves, exactly
+    for b in ([[0, 0], [MIN_SIDE, MIN_SIDE]], [[0, 0], [MAX_SIDE, MAX_SIDE / MAX_ASPECT]],
+              [[0, 0], [MIN_SIDE, MIN_SIDE * MAX_ASPECT]],
+              [[MAX_OFFSET - 1, 0], [MAX_OFFSET, 1]]):
+        parse_scene({"name": "t", "bounds": b})
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        (scene(simulation={"dt": 1e-4}), "f.toml: simulation.dt: Input should be greater than"),
+        (scene(simulation={"duration": 2e5, "dt": 0.01}),
+         "f.toml: simulation.dt: 200000 s in steps of 0.01 s is 2e+07 steps, over the limit"),
+        (scene(description="x" * 20_001), "f.toml: description: String should have at most"),
+        (scene(obstacles=[{"position": [0.5, 0.5]}] * 201),
+         "f.toml: obstacles: 201 obstacles, at most 200 are allowed"),
+        (scene(human={"position": [0, 0], "waypoints": [[0, 0]] * 1001}),
+         "f.toml: human.waypoints: 1001 waypoints, at most 1000 are allowed"),
+    ],
+)
+def test_other_limits_are_one_line_errors_naming_the_key(data: dict[str, object],
+                                                         expected: str) -> None:
+    with pytest.raises(SceneError) as err:
+        parse_scene(data, "f.toml")
+    assert str(err.value).startswith(expected) and "\n" not in str(err.value), str(err.value)
+
+
+def test_a_file_over_the_size_limit_is_refused_unread(tmp_path: Path) -> None:
+    from qhcore.scene import MAX_FILE_BYTES
+
+    ok = json.dumps(BASE)
+    path = tmp_path / "big.json"
+    path.write_text(ok + " " * (MAX_FILE_BYTES - len(ok)))  # exactly at the limit: loads
+    assert load_scene(path).name == "t"
+    path.write_text(ok + " " * (MAX_FILE_BYTES + 1 - len(ok)))
+    with pytest.raises(SceneError, match=r"big\.json: <file>: over the 1 MiB limit"):
+        load_scene(path)
+
+
+def test_json_schema_carries_the_limits() -> None:
+    from qhcore import scene as sc
+
+    schema = scene_json_schema()
+    assert schema["x-limits"] == sc.LIMITS
+    assert sc.LIMITS == {
+        "max_file_bytes": sc.MAX_FILE_BYTES, "max_obstacles": sc.MAX_OBSTACLES,
+        "max_waypoints": sc.MAX_WAYPOINTS, "max_lesson_steps": sc.MAX_LESSON_STEPS,
+        "max_description_chars": sc.MAX_DESCRIPTION, "max_magnitude": sc.MAX_MAGNITUDE,
+        "min_side": sc.MIN_SIDE, "max_side": sc.MAX_SIDE, "max_aspect": sc.MAX_ASPECT,
+        "max_offset": sc.MAX_OFFSET, "min_dt": sc.MIN_DT, "max_sim_steps": sc.MAX_SIM_STEPS}
+    props = schema["properties"]
+    assert props["obstacles"]["maxItems"] == sc.MAX_OBSTACLES
+    assert props["description"]["maxLength"] == sc.MAX_DESCRIPTION
+    assert props["lesson"]["maxItems"] == sc.MAX_LESSON_STEPS
+    human = schema["$defs"]["Human"]["properties"]
+    assert human["waypoints"]["maxItems"] == sc.MAX_WAYPOINTS
+    assert schema["$defs"]["Simulation"]["properties"]["dt"]["minimum"] == sc.MIN_DT
+    text = props["bounds"]["description"]
+    for value in (sc.MIN_SIDE, sc.MAX_SIDE, sc.MAX_ASPECT, sc.MAX_OFFSET):
+        assert f"{value:g}" in text, text

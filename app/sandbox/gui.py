@@ -20,6 +20,7 @@ from app.sandbox.interaction import move_target, target_position
 from app.sandbox.safe_text import plain_text, untrusted_markdown
 from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
+    MAX_FILE_BYTES,
     LessonStep,
     Scene,
     SceneError,
@@ -29,8 +30,9 @@ from qhcore.scene import (
     scenes_in_lesson_order,
 )
 
-MAX_UPLOAD_BYTES = 1 << 20
-"""Largest scene file an upload may carry (1 MiB); larger ones are refused unread."""
+MAX_UPLOAD_BYTES = MAX_FILE_BYTES
+"""Largest scene file an upload may carry (1 MiB, the scene files' limit); larger ones are
+refused unread."""
 UPLOAD_PART_BYTES = 512 * 1024
 """viser's client sends a file in parts of this size."""
 UPLOAD_PREFIX = "upload: "
