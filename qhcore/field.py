@@ -735,8 +735,9 @@ def grid_points(
     bounds: tuple[tuple[float, float], tuple[float, float]], nx: int, ny: int,
     dtype: type[np.floating] = np.float32,
 ) -> tuple[NDArray[np.floating], NDArray[np.floating], NDArray[np.floating]]:
-    """``(xs (nx,), ys (ny,), points (ny, nx, 2))`` of a regular grid over the bounds."""
-    xs, ys = _grid_axes(bounds, nx, ny, dtype)
+    """``(xs (nx,), ys (ny,), points (ny, nx, 2))`` of a regular grid over the bounds (the
+    points in ``dtype``, the axes float64)."""
+    xs, ys = _grid_axes(bounds, nx, ny)
     pts = np.empty((ny, nx, 2), dtype=dtype)
     pts[..., 0] = xs[None, :]
     pts[..., 1] = ys[:, None]
@@ -767,20 +768,27 @@ def sample_grid(
 
     Same values as :func:`velocity`, :func:`potential` and :func:`inside_obstacles` on
     :func:`grid_points`, computed in one pass over the obstacles that shares the distances.
+    The axes ``xs``, ``ys`` are float64; positions are taken from the bounds' centre, so a
+    float32 grid far from the origin keeps float32's precision of the distances, not of
+    the coordinates (at 1e8 a float32 coordinate is 8 units coarse).
     """
-    xs, ys = _grid_axes(bounds, nx, ny, dtype)
+    xs, ys = _grid_axes(bounds, nx, ny)
+    (bx0, by0), (bx1, by1) = bounds
+    ox, oy = 0.5 * (bx0 + bx1), 0.5 * (by0 + by1)
     dt = np.dtype(dtype)
     f = dt.type
     ct = np.result_type(dt, np.complex64)
     c = ct.type
-    # Complex arithmetic: position z = x + i y and velocity w = v_x + i v_y. Obstacle i adds
-    # (q_i + i k_t c_i) d / |d|^2 with d = z - o_i (eq. 2): three complex passes.
+    # Complex arithmetic: position z = x + i y (from the centre) and velocity w = v_x + i v_y.
+    # Obstacle i adds (q_i + i k_t c_i) d / |d|^2 with d = z - o_i (eq. 2): three complex
+    # passes.
     z = np.empty((ny, nx), dtype=ct)
-    z.real = xs[None, :]
-    z.imag = ys[:, None]
+    z.real = (xs - ox)[None, :]
+    z.imag = (ys - oy)[:, None]
     w = np.full((ny, nx), c(complex(*field.uniform)), dtype=ct)
     phi = np.multiply(z.real, f(-field.uniform[0]))
     phi -= f(field.uniform[1]) * z.imag
+    phi += f(-(field.uniform[0] * ox + field.uniform[1] * oy))  # the centre's -U.p
     inside = np.zeros((ny, nx), dtype=bool)
     d = np.empty_like(z)
     r = np.empty((ny, nx), dtype=dt)
@@ -788,7 +796,7 @@ def sample_grid(
     core = f(field.core_radius)
     for i in range(field.n_obstacles):
         cx, cy = field.centres[i]
-        np.subtract(z, c(complex(cx, cy)), out=d)
+        np.subtract(z, c(complex(cx - ox, cy - oy)), out=d)
         np.abs(d, out=r)
         _mark_inside(inside, xs, ys, r, cx, cy, field.radii[i], bool(field.square[i]))
         if r.min() < core:
@@ -802,7 +810,7 @@ def sample_grid(
         np.multiply(d, r, out=d)
         w += d
     if field.goal is not None:
-        np.subtract(z, c(complex(*field.goal)), out=d)
+        np.subtract(z, c(complex(field.goal[0] - ox, field.goal[1] - oy)), out=d)
         np.abs(d, out=r)
         r *= r  # r^2
         if field.goal_model == "harmonic":
@@ -827,7 +835,7 @@ def sample_grid(
         d *= h
         w += d
     if field.human is not None:
-        _grid_human(field.human, xs, ys, z, w, phi, d, r, field.core_radius)
+        _grid_human(field.human, xs, ys, z, w, phi, d, r, field.core_radius, (ox, oy))
     return GridSample(
         xs=xs, ys=ys, velocity=w.view(dt).reshape(ny, nx, 2), speed=np.abs(w),
         potential=phi, inside=inside,
@@ -838,14 +846,15 @@ def _grid_human(
     term: HumanTerm, xs: NDArray[np.floating], ys: NDArray[np.floating],
     z: NDArray[np.complexfloating], w: NDArray[np.complexfloating],
     phi: NDArray[np.floating], d: NDArray[np.complexfloating], r: NDArray[np.floating],
-    core: float,
+    core: float, origin: tuple[float, float] = (0.0, 0.0),
 ) -> None:
     """Add the human term to the display grid's w = v_x + i v_y and Phi in place (``d``
-    and ``r`` are scratch): the attraction over the whole grid (zero inside D_a, no
-    masks), the source only in the window of nodes round the disc r < D_r."""
+    and ``r`` are scratch; ``z`` is from ``origin``, the axes absolute): the attraction
+    over the whole grid (zero inside D_a, no masks), the source only in the window of
+    nodes round the disc r < D_r."""
     f = r.dtype.type
     c = z.dtype.type
-    h = c(complex(*term.position))
+    h = c(complex(term.position[0] - origin[0], term.position[1] - origin[1]))
     np.subtract(z, h, out=d)
     np.abs(d, out=r)
     r -= f(term.outer)
@@ -891,10 +900,11 @@ def _grid_human(
 
 def _grid_axes(
     bounds: tuple[tuple[float, float], tuple[float, float]], nx: int, ny: int,
-    dtype: type[np.floating],
-) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    # float64 whatever the points' dtype: far from the origin float32 axes round the grid's
+    # spacing (64 instead of 62.5 at 1e8), and everything placed on the grid drifts by it
     (x0, y0), (x1, y1) = bounds
-    return np.linspace(x0, x1, nx, dtype=dtype), np.linspace(y0, y1, ny, dtype=dtype)
+    return np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
 
 
 def _mark_inside(

@@ -371,11 +371,14 @@ def trace_streamlines(
     if grid is None:
         (bx0, by0), (bx1, by1) = bounds
         if sample is not None:
-            cell = max(float(sample.xs[1] - sample.xs[0]), float(sample.ys[1] - sample.ys[0]))
+            cells = (float(sample.xs[1] - sample.xs[0]), float(sample.ys[1] - sample.ys[0]))
         else:
-            cell = max((bx1 - bx0), (by1 - by0)) / max(resolution - 1, 1)
-        h0 = cell if step is None else float(step)
-        pad = max(3, math.ceil(2 * h0 / cell) + 2)
+            cells = ((bx1 - bx0) / max(resolution - 1, 1), (by1 - by0) / max(resolution - 1, 1))
+        if not min(cells) > 0:
+            raise ValueError(f"the grid's spacing {cells} is not positive")
+        h0 = max(cells) if step is None else float(step)
+        # the padding must hold two steps along the finer axis (the check below)
+        pad = max(3, math.ceil(2 * h0 / min(cells)) + 2)
         grid = flow_grid(field, bounds, resolution=resolution, sample=sample,
                          goal_radius=goal_radius, min_speed=min_speed, pad=pad)
     h = float(step) if step is not None else max(grid.dx, grid.dy)

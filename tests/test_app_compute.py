@@ -17,6 +17,7 @@ from app.sandbox.compute import MIN_VERTICES, ComputePool, FieldRequest, compute
 from app.sandbox.server import SandboxServer
 from app.sandbox.wire import WireClient, has_surface
 from qhcore.scene import resolve_scene
+from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 from tests.test_sensed import wall_scene
 
 
@@ -185,3 +186,29 @@ def test_arrows_follow_the_shown_field() -> None:
     assert a.arrow_points.shape[1:] == (2, 3) and len(a.arrow_points) > 100
     assert not np.allclose(a.arrow_points, b.arrow_points)
     assert compute_frame(FieldRequest(scene, 1600, "phi", 1.0, 0)).arrow_points.size == 0
+
+
+@pytest.mark.parametrize("corner", CORNERS, ids=corner_id)
+def test_every_corner_of_the_bounds_limits_draws(corner: tuple[str, int, int]) -> None:
+    """Any scene inside the limits draws: the smallest and largest sides, the aspect ratio
+    at its limit both ways, a corner as far from the origin as allowed. A 3 x 300 corridor
+    raised ValueError (a streamline step longer than the grid's padding) and 2e-3-wide
+    bounds far out ZeroDivisionError; both now have limits, and inside them every layer
+    draws, in the scene's and in the robot's view, with a car following a human too."""
+    bounds = corner_bounds(*corner)
+    scene = corner_scene(bounds, car=corner[2] != 0)
+    (x0, y0), (x1, y1) = bounds
+    for surface in ("phi", "robot"):
+        frame = compute_frame(FieldRequest(scene, 25600, surface, 1.0, 8, arrows=True))
+        assert frame.nx * frame.ny <= 1.1 * 25600 and min(frame.nx, frame.ny) >= 8
+        assert frame.surface_glb[:4] == b"glTF"
+        assert np.isfinite(frame.height.values).all()
+        assert frame.height.spacing[0] > 0 and frame.height.spacing[1] > 0
+        assert len(frame.line_points) > 0, "streamlines drawn"
+        xy = frame.line_points[..., :2].astype(np.float64)
+        slack = 0.02 * scene.extent  # float32 rounding far out, half a cell at the edges
+        assert (xy[..., 0] >= x0 - slack).all() and (xy[..., 0] <= x1 + slack).all()
+        assert (xy[..., 1] >= y0 - slack).all() and (xy[..., 1] <= y1 + slack).all()
+        assert len(frame.arrow_points) > 0
+        for c in frame.critical:
+            assert x0 <= c.position[0] <= x1 and y0 <= c.position[1] <= y1

@@ -10,6 +10,7 @@ import pytest
 from app.sandbox.guides import axis_labels, nice_ticks
 from app.sandbox.labels import ANCHORS, CameraView, declutter, font_scale, label_box
 from qhcore.scene import resolve_scene
+from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 
 TOP_DOWN = CameraView((0.0, 0.0, 10.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), math.radians(60),
                       800.0, 600.0)
@@ -53,6 +54,21 @@ def test_axis_labels_are_the_ticks_drawn_on_the_bounds_edges() -> None:
     assert [a.position[0] for a in xs] == pytest.approx(nice_ticks(x0, x1))
     assert [a.position[1] for a in ys] == pytest.approx(nice_ticks(y0, y1))
     assert all(a.position[1] < y0 for a in xs) and all(a.position[0] < x0 for a in ys)
+
+
+@pytest.mark.parametrize("corner", CORNERS, ids=corner_id)
+def test_axis_labels_tell_every_tick_apart_at_the_limits_corners(
+        corner: tuple[str, int, int]) -> None:
+    """Far from the origin three significant digits made every tick "1e3" (or "1e8")."""
+    scene = corner_scene(corner_bounds(*corner))
+    (x0, y0), (x1, y1) = scene.bounds
+    labels = axis_labels(scene)
+    for anchor, lo, hi in (("top-center", x0, x1), ("center-right", y0, y1)):
+        texts = [a.text for a in labels if a.anchor == anchor and not a.name.endswith("name")]
+        ticks = nice_ticks(lo, hi)
+        assert len(texts) == len(ticks) >= 3 and len(set(texts)) == len(texts), texts
+        values = [float(t) for t in texts]
+        assert values == pytest.approx(ticks, rel=1e-12), texts
 
 
 def test_labels_are_at_least_14_px_on_a_1080_projector() -> None:

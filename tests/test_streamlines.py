@@ -208,3 +208,16 @@ def test_any_display_grid_resolution_with_a_long_step(n: int) -> None:
     lines = trace_streamlines(f, [[0.0, 0.0]], B, step=0.03, sample=g)
     assert lines.lengths.tolist() == [34, 34]  # 0 -> 0.99 and 0 -> -0.99 in steps of 0.03
     np.testing.assert_allclose(lines.points[0, 33], [0.0, 0.99], atol=1e-5)
+
+
+def test_padding_holds_two_steps_along_the_finer_axis() -> None:
+    # Cells 0.101 wide and 0.053 tall (a 10 x 1 grid): the padding was sized on the wider
+    # side, so a step of 0.3 was refused as longer than the padding (ValueError).
+    f = make(u=1.0)
+    bounds = ((0.0, 0.0), (10.0, 1.0))
+    g = sample_grid(f, bounds, 100, 20)
+    lines = trace_streamlines(f, [[0.5, 0.5]], bounds, step=0.3, sample=g,
+                              direction="forward")
+    assert STOP_REASONS[lines.reason[0]] == "bounds"
+    xs = lines.points[0, :lines.lengths[0], 0]
+    assert np.allclose(np.diff(xs), 0.3, atol=1e-4) and xs[-1] > 9.5

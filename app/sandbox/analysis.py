@@ -7,6 +7,7 @@ a drag costs one field evaluation on the grid plus Newton and the line tracing.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -69,11 +70,32 @@ def sensed_critical_points(sensed: SensedField) -> list[CriticalPoint]:
 def n_seeds(bounds: Bounds, per_side: int) -> int:
     """Seed count for a density of ``per_side`` seeds along the bounds' longer side...
 
-    ...scaled by the aspect so the lines are as dense across the short side.
+    ...scaled by the aspect so the lines are as dense across the short side, and at least
+    ``per_side`` (a 3 x 300 corridor still gets a row of seeds along it).
+
+    >>> n_seeds(((0, 0), (2, 1)), 8), n_seeds(((0, 0), (300, 3)), 8)
+    (32, 8)
     """
     (x0, y0), (x1, y1) = bounds
     w, h = x1 - x0, y1 - y0
-    return max(4, round(per_side * per_side * min(w, h) / max(w, h)))
+    return max(4, per_side, round(per_side * per_side * min(w, h) / max(w, h)))
+
+
+def line_steps(bounds: Bounds, max_steps: int = 100) -> tuple[float, int]:
+    """``(step, steps)`` of a streamline: lines may run 1.2 times the longer side in
+    ``max_steps`` steps, but a step is at most a sixth of the shorter side, so a
+    corridor's lines take more, shorter steps instead of jumping across it (a step of
+    1.2 % of 300 m crossed a 3 m corridor: 19 surface cells, more than its padding).
+
+    >>> line_steps(((0, 0), (2, 1))), line_steps(((0, 0), (300, 3)))
+    ((0.024, 100), (0.5, 720))
+    """
+    (x0, y0), (x1, y1) = bounds
+    long, short = max(x1 - x0, y1 - y0), min(x1 - x0, y1 - y0)
+    step = 1.2 * long / max_steps
+    if step <= short / 6:
+        return step, max_steps
+    return short / 6, math.ceil(1.2 * long / (short / 6))
 
 
 def streamline_segments(
@@ -82,9 +104,8 @@ def streamline_segments(
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Segment endpoints (M, 2, 2) in the plane and speeds (M, 2) at both ends, units."""
     seeds = qstream.even_seeds(bounds, n_seeds(bounds, per_side), field=field)
-    (x0, y0), (x1, y1) = bounds
-    step = 1.2 * max(x1 - x0, y1 - y0) / max_steps
-    lines = qstream.trace_streamlines(field, seeds, bounds, step=step, max_steps=max_steps,
+    step, steps = line_steps(bounds, max_steps)
+    lines = qstream.trace_streamlines(field, seeds, bounds, step=step, max_steps=steps,
                                       sample=sample, goal_radius=goal_radius)
     seg, sp = qstream.line_segments(lines, z=None)
     return seg, sp

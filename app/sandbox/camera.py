@@ -22,8 +22,8 @@ from viser import _messages
 
 from qhcore.scene import Scene
 
-__all__ = ["Box", "Pose", "fly", "interest_box", "overview_pose", "set_reset_pose",
-           "top_pose"]
+__all__ = ["Box", "Pose", "fit_clip", "fly", "interest_box", "overview_pose", "set_reset_pose",
+           "top_pose", "view_range"]
 
 Box = tuple[tuple[float, float], tuple[float, float]]
 Pose = tuple[tuple[float, float, float], tuple[float, float, float]]
@@ -37,6 +37,11 @@ MIN_BOX = 0.35
 """The framed box is at least this share of the scene's extent on each side."""
 FILL = 0.85
 """Share of the view's tightest half-size the framed box takes."""
+NEAR = 3e-3
+"""Near clipping plane and closest orbit, times the scene's extent (viser's fixed 0.01 and
+1000 hid a 1 mm scene in front of the near plane and a 100 km one beyond the far one)."""
+FAR = 1000.0
+"""Far clipping plane, times the extent (the orbit may go out to a third of it)."""
 
 
 def interest_box(scene: Scene, points: Iterable[tuple[float, float]] = (),
@@ -141,6 +146,34 @@ def top_pose(scene: Scene, fov_rad: float = math.radians(75.0), aspect: float = 
     return _frame(interest_box(scene) if box is None else box,
                   0.25 * scene.extent if relief is None else relief,
                   TOP_ELEVATION_DEG, fov_rad, aspect)
+
+
+def view_range(extent: float, close: float | None = None
+               ) -> tuple[float, float, float, float]:
+    """``(near, far, min_orbit, max_orbit)`` distances for a scene of ``extent`` units:
+    scaled with it, so every extent the scene limits allow is in view; ``close`` (units)
+    is how far a close-up's camera stands from its point (near plane and orbit come in).
+
+    >>> [round(v, 4) for v in view_range(3.5)]
+    [0.0105, 3500.0, 0.0105, 1166.6667]
+    """
+    near = NEAR * extent
+    if close is not None:
+        near = min(near, 0.05 * close)
+    return near, FAR * extent, near, FAR * extent / 3.0
+
+
+def fit_clip(cam: viser.CameraHandle, extent: float, close: float | None = None) -> None:
+    """Set a client's clipping planes and orbit range for :func:`view_range`."""
+    near, far, lo, hi = view_range(extent, close)
+    cam.near = near
+    cam.far = far
+    try:
+        cam.min_orbit_distance = lo
+    except ValueError:  # above the current max (a larger scene than the last): widen first
+        cam.max_orbit_distance = hi
+        cam.min_orbit_distance = lo
+    cam.max_orbit_distance = hi
 
 
 def fly(cam: viser.CameraHandle, pose: Pose) -> None:

@@ -595,6 +595,16 @@ def _put(handle: Any, value: object) -> None:
     handle.value = value
 
 
+def _fine_step(step: float, ndigits: int) -> float:
+    """``step`` rounded to ``ndigits`` decimals, or its power of ten when that rounds to 0
+    (a 1 mm scene's controls step by 1e-6, not by its whole size).
+
+    >>> _fine_step(0.0035, 4), _fine_step(1e-6, 4)
+    (0.0035, 1e-06)
+    """
+    return round(step, ndigits) or 10.0 ** math.floor(math.log10(step))
+
+
 def _set_slider(handle: viser.GuiSliderHandle[float], value: float, hi: float) -> None:
     handle.max = max(float(handle.max), hi)
     _put(handle, min(max(value, float(handle.min)), float(handle.max)))
@@ -638,10 +648,10 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
     else:
         _set_slider(h.max_speed, r.max_speed, max(10.0, 2 * r.max_speed))
         h.sensor_range.max = max(2.0 * ext, float(r.sensor_range or 0.0))
-        h.sensor_range.step = round(ext / 1000.0, 4) or 0.001
+        h.sensor_range.step = _fine_step(ext / 1000.0, 4)
         _put(h.sensor_range, float(r.sensor_range) if r.sensor_range else h.sensor_range.max)
         h.sensor_noise.max = max(0.05 * ext, float(r.sensor_noise))
-        h.sensor_noise.step = round(ext / 10000.0, 5) or 0.0001
+        h.sensor_noise.step = _fine_step(ext / 10000.0, 5)
         _put(h.sensor_noise, float(r.sensor_noise))
     hum = scene.human
     for handle in (h.human_speed, h.follow_distance, h.safety_distance):
@@ -655,9 +665,9 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
         for handle, value in ((h.follow_distance, hum.follow_distance),
                               (h.safety_distance, hum.safety_distance)):
             handle.max = max(ext, 2 * value)
-            handle.step = round(ext / 1000.0, 4) or 0.001
+            handle.step = _fine_step(ext / 1000.0, 4)
             _put(handle, value)
-    h.position.step = round(ext / 1000.0, 4) or 0.001
+    h.position.step = _fine_step(ext / 1000.0, 4)
 
 
 def sync_lesson(h: GuiHandles, lesson: tuple[LessonStep, ...], step: int) -> None:

@@ -22,7 +22,7 @@ from app.sandbox.surface import HeightMap, colormap, hot_colours
 from qhcore.scene import Scene
 
 __all__ = ["AXIS_FONT", "AxisLabel", "AxisNodes", "axis_labels", "draw_axes", "key_html",
-           "nice_ticks"]
+           "nice_ticks", "tick_texts"]
 
 MARKERS = (("saddle", (230, 60, 60)), ("stable node", (40, 160, 255)),
            ("trap (robot's view)", (230, 0, 230)), ("inside a body", (150, 150, 150)))
@@ -57,8 +57,28 @@ def _gradient(colours: NDArray[np.uint8]) -> str:
     return f"linear-gradient(to right,{stops})"
 
 
-def _fmt(v: float) -> str:
-    return f"{v:.3g}".replace("e+0", "e").replace("e-0", "e-")
+def _fmt(v: float, digits: int = 3) -> str:
+    return f"{v:.{digits}g}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+def tick_texts(ticks: NDArray[np.float64]) -> list[str]:
+    """The ticks' labels with as many significant digits as tell them apart (3 at least):
+    bounds far from the origin need more (1000.0002 and 1000.0004, not 1e3 twice).
+
+    >>> tick_texts(nice_ticks(-1.5, 1.5))
+    ['-1.5', '-1', '-0.5', '0', '0.5', '1', '1.5']
+    >>> tick_texts(nice_ticks(1000.0, 1000.001))
+    ['1000', '1000.0002', '1000.0004', '1000.0006', '1000.0008', '1000.001']
+    >>> tick_texts(nice_ticks(-9.99e7, -9.98e7))[:2]
+    ['-9.99e7', '-9.988e7']
+    """
+    if len(ticks) < 2:
+        return [_fmt(float(v)) for v in ticks]
+    step = float(np.min(np.diff(ticks)))
+    for digits in range(3, 17):
+        if all(abs(float(f"{v:.{digits}g}") - v) <= 1e-6 * step for v in ticks):
+            break
+    return [_fmt(float(v), digits) for v in ticks]
 
 
 MODE_TEXT = {"phi": ("Phi, the potential (v = -grad Phi)", "m^2/s"),
@@ -153,10 +173,11 @@ def axis_labels(scene: Scene) -> list[AxisLabel]:
     (x0, y0), (x1, y1) = scene.bounds
     tick = 0.012 * scene.extent
     xt, yt = nice_ticks(x0, x1), nice_ticks(y0, y1)
-    out = [AxisLabel(f"x{i}", _fmt(float(x)), (float(x), y0 - 1.8 * tick, 0.0), "top-center")
-           for i, x in enumerate(xt)]
-    out += [AxisLabel(f"y{len(xt) + i}", _fmt(float(y)), (x0 - 1.8 * tick, float(y), 0.0),
-                      "center-right") for i, y in enumerate(yt)]
+    out = [AxisLabel(f"x{i}", text, (float(x), y0 - 1.8 * tick, 0.0), "top-center")
+           for i, (x, text) in enumerate(zip(xt, tick_texts(xt), strict=True))]
+    out += [AxisLabel(f"y{len(xt) + i}", text, (x0 - 1.8 * tick, float(y), 0.0),
+                      "center-right")
+            for i, (y, text) in enumerate(zip(yt, tick_texts(yt), strict=True))]
     out.append(AxisLabel("x_name", "x, m", (x1, y0 - 4 * tick, 0.0), "top-right"))
     out.append(AxisLabel("y_name", "y, m", (x0 - 4 * tick, y1, 0.0), "center-right"))
     return out

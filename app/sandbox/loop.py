@@ -24,7 +24,14 @@ import viser
 from app.sandbox import draw
 from app.sandbox.analysis import CriticalPoint
 from app.sandbox.camera import Pose as CameraPoseT
-from app.sandbox.camera import fly, interest_box, overview_pose, set_reset_pose, top_pose
+from app.sandbox.camera import (
+    fit_clip,
+    fly,
+    interest_box,
+    overview_pose,
+    set_reset_pose,
+    top_pose,
+)
 from app.sandbox.compute import (
     ComputePool,
     FieldFrame,
@@ -531,6 +538,7 @@ class SandboxLoop(threading.Thread):
             else:
                 kind = str(request)
                 pose = self._camera_pose(snap, kind, client.camera)
+            fit_clip(client.camera, snap.scene.extent)
             fly(client.camera, pose)
             self.stats.camera, self.stats.camera_pose = kind, pose
             # viser's own Reset View returns to this scene's overview; its target goes out
@@ -576,7 +584,10 @@ class SandboxLoop(threading.Thread):
         sing = res.probe.singular_points()
         p = np.asarray(point.position)
         dist = float(np.min(np.linalg.norm(sing - p, axis=1))) if len(sing) else snap.scene.extent
-        half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6)
+        # at least 3e-5 of the point's distance from the origin: the close-up's 61 nodes
+        # stay some float32 steps apart (the browser draws in float32)
+        half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6 * snap.scene.extent,
+                   3e-5 * float(np.max(np.abs(p))))
         local = local_surface(res.probe.velocity,
                               lambda pts: inside_obstacles(res.field, pts), point.position, half)
         base = float(self._height_fn(self._height())(point.position))
@@ -584,6 +595,7 @@ class SandboxLoop(threading.Thread):
         if "camera" in snap.dirty or "inspect" in snap.dirty:
             zc = base + float(local.vertices[:, 2].mean())
             for cam in self.target.cameras():
+                fit_clip(cam, snap.scene.extent, close=3.0 * half)  # a close-up may be tiny
                 # position first: setting it keeps the orientation and drags look_at along
                 cam.position = (p[0], p[1] - 3.0 * half, zc + 2.5 * half)
                 cam.look_at = (p[0], p[1], zc)
