@@ -306,6 +306,26 @@ def test_a_small_upload_still_loads(server: SandboxServer) -> None:
         c.close()
 
 
+def test_an_upload_outside_the_limits_is_refused_in_one_line(server: SandboxServer) -> None:
+    """A 3 x 400 corridor (aspect over 100) passes the file checks but not the scene's
+    limits: one line naming the key, and the scene the tab shows stays."""
+    text = b'name = "corridor"\nbounds = [[0, 0], [400, 3]]\n'
+    c = WireClient(server.url)
+    try:
+        sb = _connected(server, c)
+        before = sb.state.scene
+        _upload(c, "corridor.toml", text, len(text))
+        t0 = time.monotonic()
+        while "Upload rejected" not in sb.state.message and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        msg = sb.state.message
+        assert msg.startswith("Upload rejected: corridor.toml: bounds: the sides are 400 x 3"), msg
+        assert "(at most 100)" in msg and "\n" not in msg
+        assert sb.state.scene is before
+    finally:
+        c.close()
+
+
 def test_dropdown_values_are_only_the_offered_options(server: SandboxServer,
                                                       tmp_path: Any) -> None:
     """A hand-made message could name any file on the server as 'the scene'."""

@@ -5,15 +5,17 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from app.sandbox.camera import interest_box, overview_pose, top_pose
+from app.sandbox.camera import interest_box, overview_pose, top_pose, view_range
 from app.sandbox.gui import _set_field, _set_section
 from app.sandbox.interaction import move_target, target_position, targets
 from app.sandbox.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
+from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 
 
 def _state() -> SandboxState:
@@ -215,4 +217,110 @@ def test_car_stands_on_the_surface_not_in_it() -> None:
         z = float(loop.robot_nodes.frame.position[2])
         assert z >= float(ground.max()) - 1e-3, (z, ground)
     finally:
+        srv.stop()
+
+
+# -- limits ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("corner", CORNERS, ids=corner_id)
+def test_the_camera_sees_every_scene_inside_the_limits(corner: tuple[str, int, int]) -> None:
+    """viser's fixed clipping planes (0.01 to 1000) hid a 1 mm scene in front of the near
+    plane and a 100 km one behind the far plane; they scale with the scene now."""
+    scene = corner_scene(corner_bounds(*corner))
+    near, far, closest, farthest = view_range(scene.extent)
+    for pose in (overview_pose(scene, math.radians(75.0), 1.6),
+                 top_pose(scene, math.radians(75.0), 1.6)):
+        position, look_at = np.asarray(pose[0]), np.asarray(pose[1])
+        (x0, y0), (x1, y1) = scene.bounds
+        corners = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1)
+                            for z in (0.0, 0.25 * scene.extent)])
+        depth = np.linalg.norm(corners - position, axis=1)
+        assert near < depth.min() and depth.max() < far
+        assert closest < np.linalg.norm(position - look_at) < farthest
+    # a close-up (the Fig. 3 saddle 1e-6 of the extent from a centre) comes in front of it
+    half = 1e-6 * scene.extent
+    assert view_range(scene.extent, close=3.0 * half)[0] < 3.0 * half
+
+
+def _wait(cond: Callable[[], bool], timeout: float = 30.0) -> bool:
+    t0 = time.monotonic()
+    while not cond() and time.monotonic() - t0 < timeout:
+        time.sleep(0.05)
+    return cond()
+
+
+def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A scene that passes validation but whose frame cannot be computed: the panel showed
+    it while the view kept the last one. Now the state goes back to the scene the view
+    shows (its panel, its dropdown entry) and says why in one line."""
+    from app.sandbox import compute
+    from app.sandbox.server import SandboxServer
+
+    real = compute.compute_frame
+
+    def failing(req: compute.FieldRequest) -> compute.FieldFrame:
+        if req.scene.name.startswith("cannot draw"):
+            raise ValueError("step 3.6 is too long\nfor the grid")
+        return real(req)
+
+    monkeypatch.setattr(compute, "compute_frame", failing)
+    srv = SandboxServer(resolve_scene("fig4_holonomic_go_round"), port=0, shared=True,
+                        workers=0)
+    try:
+        sb = srv.shared_sandbox
+        assert sb is not None
+        st, gui, loop = sb.state, sb.loop.gui, sb.loop
+        assert _wait(lambda: loop.stats.updates > 0 and not st.has_dirty())
+        good, key = st.scene, st.scene_key
+        bad = resolve_scene("rankine_oval").with_updates(name="cannot draw: an oval")
+        loop.updated.clear()
+        st.load_scene(bad, "upload: oval.json")  # an upload, as the panel's button does
+        # the failure, then a whole pass drawn (of the scene that came back)
+        _wait(lambda: "draw" in st.message and loop.updated.is_set(), timeout=10)
+        assert st.scene is good and st.initial_scene is good and st.scene_key == key
+        assert "\n" not in st.message and "ValueError: step 3.6 is too long for" in st.message
+        assert "Could not draw that scene" in st.message
+        shown = gui.description.content  # (markdown-escaped)
+        assert "holonomic robot goes round" in shown and "an oval" not in shown
+        assert "Could not draw" in gui.message.content and gui.message.visible
+        assert loop.result is not None and loop.result.field.n_obstacles == len(good.obstacles)
+        assert st.drawn is not None and st.drawn.scene is good
+        # an edit that cannot be drawn goes back too (and the scene stays editable)
+        loop.updated.clear()
+        assert st.edit_scene(lambda s: s.with_updates(name="cannot draw: renamed"))
+        assert _wait(lambda: loop.updated.is_set())
+        assert st.scene is good and "Could not draw" in st.message
+        assert st.edit_scene(lambda s: s.with_updates(name="fine"))
+        assert _wait(lambda: st.drawn is not None and st.drawn.scene.name == "fine")
+        assert gui.description.content.startswith("### fine")
+    finally:
+        srv.stop()
+
+
+def test_the_201st_obstacle_is_refused_with_a_message() -> None:
+    """Obstacles cap what a redraw costs (1000 clicks on Add obstacle once made a redraw
+    take 30 s): the click past the limit says so and the scene stays."""
+    from app.sandbox.server import SandboxServer
+    from app.sandbox.wire import WireClient, has_surface
+    from qhcore.scene import MAX_OBSTACLES
+
+    base = resolve_scene("fig4_holonomic_go_round")
+    full = base.with_updates(obstacles=[
+        {"position": [-1.4 + 0.014 * i, 1.4], "q": 0.001, "radius": 0.005}
+        for i in range(MAX_OBSTACLES)])
+    srv = SandboxServer(full, port=0, shared=True, workers=0)
+    c = WireClient(srv.url)
+    try:
+        c.hello()
+        c.until(has_surface)
+        sb = srv.shared_sandbox
+        assert sb is not None
+        c.click("Add obstacle")
+        assert _wait(lambda: "obstacles" in sb.state.message)
+        msg = sb.state.message
+        assert "at most 200" in msg and "\n" not in msg, msg
+        assert len(sb.state.scene.obstacles) == MAX_OBSTACLES
+    finally:
+        c.close()
         srv.stop()

@@ -207,12 +207,18 @@ class SandboxLoop(threading.Thread):
             except Exception as exc:  # keep the sandbox alive; show the problem in the panel
                 if self.state.closed:
                     break
-                what = f"{type(exc).__name__}: {exc}"[:160]
+                what = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]  # one line
                 if what != last_error:  # one traceback per distinct error, not one a frame
                     traceback.print_exc()
                     last_error, backoff = what, ERROR_RETRY_S[0]
                 else:
                     backoff = min(2.0 * backoff, ERROR_RETRY_S[1])
+                # a scene that fails to draw is taken back, so the panel and the view never
+                # show different scenes; the next pass redraws the one the view shows
+                if self.state.revert_to_drawn(
+                        f"Could not draw that scene ({what}); the last one is back. See the "
+                        "server log."):
+                    continue
                 self.state.set_message(
                     f"Internal error while drawing ({what}); see the server log.")
                 time.sleep(backoff)
@@ -293,6 +299,7 @@ class SandboxLoop(threading.Thread):
                 self._draw_robot(snap)
         self.target.flush()
         if frame is not None:
+            self.state.mark_drawn(snap)
             self.updated.set()
 
     def _send_reset_poses(self, snap: Snapshot) -> None:

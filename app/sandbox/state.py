@@ -88,6 +88,22 @@ class Snapshot:
     lesson_step: int = -1
     message: str = ""
     message_seq: int = 0
+    initial_scene: Scene | None = None
+    """The sim's reset point (the scene as loaded)."""
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """What the view shows: the scene of the last pass that drew the field, and what was
+    loaded with it (what :meth:`SandboxState.revert_to_drawn` restores)."""
+
+    scene: Scene
+    initial_scene: Scene
+    scene_key: str
+    lesson: tuple[LessonStep, ...]
+    lesson_step: int
+    selected: int | None
+    target: str | None
 
 
 @dataclass
@@ -121,6 +137,8 @@ class SandboxState:
     dragging: bool = False
     closed: bool = False
     sim: SimControl = field(default_factory=SimControl)
+    drawn: Drawn | None = None
+    """The scene the view shows (None until the loop has drawn one)."""
     _dirty: set[Layer] = field(default_factory=lambda: set(ALL_LAYERS))
     _moves: dict[str, Callable[[Scene], Scene]] = field(default_factory=dict)
     """Each dragged target's latest move, applied when the loop takes its snapshot."""
@@ -405,12 +423,43 @@ class SandboxState:
                 camera_request=self.camera_request, inspect_kind=self.inspect_kind,
                 probe=self.probe, lesson=self.lesson, lesson_step=self.lesson_step,
                 message=self.message, message_seq=self.message_seq,
+                initial_scene=self.initial_scene,
             )
             self._dirty.clear()
             self.sim.step_requests = 0
             self.sim.reset_requested = False
             self.camera_request = None
             return snap
+
+    def mark_drawn(self, snap: Snapshot) -> None:
+        """The loop drew the field (and the panel) of ``snap``: the view shows its scene."""
+        with self._wake:
+            self.drawn = Drawn(snap.scene, snap.initial_scene or snap.scene, snap.scene_key,
+                               snap.lesson, snap.lesson_step, snap.selected, snap.target)
+
+    def revert_to_drawn(self, why: str) -> bool:
+        """Drawing the current scene failed: go back to the scene the view shows (with what
+        was loaded with it) and say ``why``, so the panel and the view never show different
+        scenes. False (nothing changed) when the current scene is the one drawn, or when
+        nothing was drawn yet."""
+        with self._wake:
+            d = self.drawn
+            if d is None or self.scene is d.scene:
+                return False
+            loaded = self.initial_scene is not d.initial_scene
+            self.scene, self.initial_scene, self.scene_key = d.scene, d.initial_scene, d.scene_key
+            self.lesson, self.lesson_step = d.lesson, d.lesson_step
+            self.selected, self.target = d.selected, d.target
+            self.scene_version += 1
+            self._moves.clear()  # a drag's later moves were of the scene that failed
+            self.inspect_index = None
+            self.inspect_kind = None
+            if loaded:  # the robot starts again in the scene it is drawn in
+                self.sim = SimControl(playing=False, reset_requested=True,
+                                      time_scale=self.sim.time_scale)
+            self._message_locked(why)
+            self._dirty.update(ALL_LAYERS)
+            return True
 
     def resolve_inspect(self, index: int | None) -> None:
         """The loop found the lesson's point to inspect (or none)."""
