@@ -10,8 +10,8 @@ API (pure functions over frozen values; nothing is mutated, no module state)::
     state = place_human(world, state, (x, y))   # the human dragged (walks on from there)
     state = place_robot(state, (x, y), index=0) # the robot dragged (outcome cleared)
     u     = robot_command(world, state)         # (M, 2) command each robot sees now
-    res   = simulate(world, duration, dt)       # RunResult: final state, per-step trajectory
-    bm    = basin_map(world, resolution, duration, dt, progress=None)  # BasinResult
+    res   = simulate(world, duration, dt, progress=None)  # RunResult: final state, trajectory
+    bm    = basin_map(world, resolution, duration, dt, progress=None)  # BasinResult (batched)
     summary(world, state)                       # the contract's JSON dict for robot 0
     kinds = stuck_kinds(world, state)           # saddle / trap / short_of_goal per robot
 
@@ -632,30 +632,43 @@ class RunResult:
 
 
 def simulate(world: World, duration: float, dt: float, state: SimState | None = None,
-             *, stop_when_done: bool = True) -> RunResult:
+             *, stop_when_done: bool = True,
+             progress: Callable[[float], None] | None = None) -> RunResult:
     """Run robot 0 (and the human) for ``duration`` s in steps of ``dt`` s.
 
     The run stops early at "reached_goal" or "collision" (unless ``stop_when_done`` is
     False). A "stuck" outcome is latched with its time but the run goes on to the end, so
-    the final position is where the robot is caught (it only creeps closer to the
-    equilibrium). An open run ends as "timeout"."""
-    state = initial_state(world) if state is None else state
+    the final position is where the robot is caught. An open run ends as "timeout".
+    ``progress(fraction)`` is called every :data:`PROGRESS_STEPS` steps. The trajectory
+    is kept in arrays allocated once (64 bytes a step: 10^7 steps once took 4 GB as lists)."""
+    st = initial_state(world) if state is None else state
     n_steps = max(1, round(duration / dt))
-    ts, poses, speeds, hpos = [state.t], [state.pose[0]], [float(state.speed[0])], []
-    if state.human is not None:
-        hpos.append(state.human.position)
-    for _ in range(n_steps):
-        if stop_when_done and state.outcome[0] in (REACHED_GOAL, COLLISION):
+    ts = np.empty(n_steps + 1)
+    poses = np.empty((n_steps + 1, 4))
+    speeds = np.empty(n_steps + 1)
+    hpos = None if st.human is None else np.empty((n_steps + 1, 2))
+    k = 0
+    while True:
+        ts[k], poses[k], speeds[k] = st.t, st.pose[0], st.speed[0]
+        if hpos is not None and st.human is not None:
+            hpos[k] = st.human.position
+        if k == n_steps or (stop_when_done and st.outcome[0] in (REACHED_GOAL, COLLISION)):
             break
-        state = step(world, state, dt)
-        ts.append(state.t)
-        poses.append(state.pose[0])
-        speeds.append(float(state.speed[0]))
-        if state.human is not None:
-            hpos.append(state.human.position)
-    state = _finish(state)
-    return RunResult(final=state, t=np.array(ts), pose=np.array(poses), speed=np.array(speeds),
-                     human=np.array(hpos) if hpos else None)
+        st = step(world, st, dt)
+        k += 1
+        if progress is not None and k % PROGRESS_STEPS == 0:
+            progress(k / n_steps)
+    n = k + 1
+    return RunResult(final=_finish(st), t=ts[:n].copy(), pose=poses[:n].copy(),
+                     speed=speeds[:n].copy(), human=None if hpos is None else hpos[:n].copy())
+
+
+PROGRESS_STEPS = 1000
+""":func:`simulate` reports its progress this many steps apart."""
+BASIN_BATCH_TERMS = 2_000_000
+""":func:`basin_map` steps at most this many robot-obstacle pairs at once (robots per
+batch = this / (obstacles + 1)): each temporary array of a step is then at most 32 MB,
+whatever the resolution (a 1000 x 1000 map of 200 obstacles once asked for 3 GB each)."""
 
 
 def _finish(state: SimState) -> SimState:
@@ -682,37 +695,51 @@ class BasinResult:
 
 def basin_map(world: World, resolution: int, duration: float, dt: float,
               progress: Callable[[float], None] | None = None,
-              chunk: int = 50) -> BasinResult:
+              chunk: int = 50, batch: int | None = None) -> BasinResult:
     """Start a robot at every node of a ``resolution x resolution`` grid over the bounds
-    (heading as in the scene), run them all at once, and record each one's outcome and
-    time. Finished robots are dropped every ``chunk`` steps; ``progress(fraction)`` is
+    (heading as in the scene), run them all, and record each one's outcome and time.
+
+    Robots run in batches of at most ``batch`` (default: :data:`BASIN_BATCH_TERMS` /
+    (obstacles + 1)), each robot keyed by its index, so the map is the same whatever the
+    batches. Finished robots are dropped every ``chunk`` steps; ``progress(fraction)`` is
     called after each chunk."""
     (x0, y0), (x1, y1) = world.bounds
     xs = np.linspace(x0, x1, resolution)
     ys = np.linspace(y0, y1, resolution)
     gx, gy = np.meshgrid(xs, ys)
     starts = np.stack((gx.ravel(), gy.ravel()), axis=-1)
-    state = initial_state(world, starts)
-    outcome = state.outcome.copy()
-    otime = state.outcome_time.copy()
-    active = np.flatnonzero(outcome == RUNNING)
-    state = select(state, active)
+    n = len(starts)
+    if batch is None:
+        batch = max(1, BASIN_BATCH_TERMS // (world.field.n_obstacles + 1))
+    n_batches = -(-n // max(1, batch))
+    size = -(-n // n_batches)  # batches of equal size
+    outcome = np.empty(n, np.int8)
+    otime = np.empty(n)
     n_steps = max(1, round(duration / dt))
-    done = 0
-    while done < n_steps and active.size:
-        for _ in range(min(chunk, n_steps - done)):
-            state = step(world, state, dt)
-        done += min(chunk, n_steps - done)
-        fin = state.outcome != RUNNING
-        outcome[active[fin]] = state.outcome[fin]
-        otime[active[fin]] = state.outcome_time[fin]
-        keep = np.flatnonzero(~fin)
-        active = active[keep]
-        state = select(state, keep)
+    for b in range(n_batches):
+        ids = np.arange(b * size, min(n, (b + 1) * size))
+        state = initial_state(world, starts[ids], robot_ids=ids)
+        outcome[ids] = state.outcome
+        otime[ids] = state.outcome_time
+        active = ids[state.outcome == RUNNING]
+        state = select(state, np.flatnonzero(state.outcome == RUNNING))
+        done = 0
+        while done < n_steps and active.size:
+            for _ in range(min(chunk, n_steps - done)):
+                state = step(world, state, dt)
+            done += min(chunk, n_steps - done)
+            fin = state.outcome != RUNNING
+            outcome[active[fin]] = state.outcome[fin]
+            otime[active[fin]] = state.outcome_time[fin]
+            keep = np.flatnonzero(~fin)
+            active = active[keep]
+            state = select(state, keep)
+            if progress is not None:
+                progress((b + done / n_steps) / n_batches)
+        outcome[active] = TIMEOUT
+        otime[active] = state.t
         if progress is not None:
-            progress(done / n_steps)
-    outcome[active] = TIMEOUT
-    otime[active] = state.t
+            progress((b + 1) / n_batches)
     return BasinResult(xs=xs, ys=ys, outcome=outcome.reshape(resolution, resolution),
                        time=otime.reshape(resolution, resolution))
 

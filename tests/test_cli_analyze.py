@@ -11,8 +11,9 @@ import pytest
 
 from app.main import main
 from qhcore.critical import KINDS
-from qhcore.scene import list_static_scenes, load_scene
+from qhcore.scene import list_static_scenes, load_scene, save_scene
 from tests.conftest import CliRunner
+from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 
 MY_SCENES = ["fig1_two_obstacles_kt0", "fig3_two_obstacles_kt1", "rankine_half_body",
              "rankine_oval", "cylinder_circulation"]
@@ -159,3 +160,19 @@ def test_table_prints_the_robots_field_and_its_traps(
     assert "stable node" in line and "-0.79" in line
     doc = analyze_json(capsys, str(path))
     assert [r["trap"] for r in doc["sensed_critical_points"]].count(True) == 1
+
+
+@pytest.mark.parametrize("corner", CORNERS, ids=corner_id)
+def test_every_corner_of_the_bounds_limits_analyzes(
+        corner: tuple[str, int, int], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Scenes at the limits' corners (smallest, largest, aspect 100 both ways, far from
+    the origin): every critical point found lies inside the bounds and is classified."""
+    bounds = corner_bounds(*corner)
+    path = tmp_path / "corner.json"
+    save_scene(corner_scene(bounds, car=corner[2] != 0), path)
+    doc = analyze_json(capsys, str(path))
+    (x0, y0), (x1, y1) = bounds
+    for cp in [*doc["critical_points"], *doc["sensed_critical_points"]]:
+        x, y = cp["position"]
+        assert x0 <= x <= x1 and y0 <= y <= y1 and cp["kind"] in KINDS

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import zlib
 from pathlib import Path
 
@@ -13,7 +14,9 @@ import pytest
 from app.cli import simulate as cli_sim
 from app.main import main
 from qhcore import sim
+from qhcore.scene import save_scene
 from tests.conftest import CliRunner
+from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 
 CONTRACT_KEYS = {"outcome", "time", "final_position", "final_speed", "min_clearance",
                  "collisions", "human"}
@@ -112,7 +115,8 @@ def test_progress_bar_on_stderr() -> None:
     for f in (0.0, 0.5, 0.5, 1.0):
         bar(f)
     text = buf.getvalue()
-    assert text.count("\r") == 3 and text.endswith("100%\n")
+    assert text.count("\r") == 3 and text.endswith("\n")
+    assert "50%" in text and "s left" in text and "100%" in text.rsplit("\r", 1)[1]
 
 
 def test_errors_are_one_line_naming_the_key(
@@ -203,3 +207,80 @@ def test_simulate_and_basin_honour_the_seed(tmp_path: Path,
     assert json.loads(capsys.readouterr().out)["seed"] == 12
     assert main(["basin", path, "--resolution", "2", "--duration", "1", "--seed", "-1"]) == 2
     assert "argument --seed: must be between 0" in capsys.readouterr().err
+
+
+# -- limits ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("corner", CORNERS, ids=corner_id)
+def test_every_corner_of_the_bounds_limits_simulates(
+        corner: tuple[str, int, int], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "corner.json"
+    save_scene(corner_scene(corner_bounds(*corner), car=corner[2] != 0), path)
+    assert main(["simulate", str(path), "--json"]) == 0, capsys.readouterr().err
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["steps"] > 0 and all(math.isfinite(v) for v in doc["final_position"])
+    assert main(["basin", str(path), "--resolution", "3", "--duration", "0.1", "--json"]) == 0
+    assert sum(json.loads(capsys.readouterr().out)["counts"].values()) == 9
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        # 10^7 steps: 20 minutes here, and once 4 GB of trajectory
+        (["simulate", "fig4_holonomic_go_round", "--duration", "1e5"],
+         "--duration/--dt: 100000 s in steps of 0.01 s is 1e+07 steps, over the interactive "
+         "limit of 100000; add --allow-long"),
+        (["basin", "fig4_holonomic_go_round", "--resolution", "201"],
+         "--resolution: 201 starts per side, over the interactive limit of 200; add "
+         "--allow-long"),
+        (["basin", "fig4_holonomic_go_round", "--resolution", "200", "--duration", "1000"],
+         "--resolution/--duration: 200 x 200 starts x 100000 steps x 3 (obstacles + 1) is "
+         "1.2e+10, over the interactive limit of 1e+09; add --allow-long"),
+        # the hard caps hold with the flag too
+        (["simulate", "fig4_holonomic_go_round", "--duration", "1e6", "--allow-long"],
+         "--duration/--dt: 1e+06 s in steps of 0.01 s is 1e+08 steps, over the limit of "
+         "1e+07"),
+        (["basin", "fig4_holonomic_go_round", "--resolution", "1001", "--allow-long"],
+         "--resolution: must be between 2 and 1000, got 1001"),
+    ],
+)
+def test_runs_over_the_limits_are_refused_in_one_line(
+        argv: list[str], expected: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert expected in err and err.count("\n") == 1, err
+
+
+def test_allow_long_runs_past_the_limit_with_progress_and_time_left(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    # the limit and the bar's threshold lowered, so a short run stands for a long one
+    monkeypatch.setattr(cli_sim, "MAX_RUN_STEPS", 100)
+    monkeypatch.setattr(cli_sim, "PROGRESS_MIN_STEPS", 100)
+    monkeypatch.setattr(sim, "PROGRESS_STEPS", 50)
+    argv = ["simulate", "fig4_holonomic_trapped_kt0", "--duration", "4", "--json"]
+    assert main(argv) == 2
+    assert "over the interactive limit of 100; add --allow-long" in capsys.readouterr().err
+    assert main([*argv, "--allow-long"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["steps"] == 400
+    assert "simulate [" in out.err and "s left" in out.err and out.err.endswith("\n")
+    assert "100%" in out.err.rsplit("\r", 1)[1]
+
+
+def test_outputs_that_are_folders_are_refused_before_the_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # ``--png DIR`` once wrote DIR.png silently (matplotlib adds the suffix)
+    assert main(["basin", "fig4_holonomic_go_round", "--resolution", "3", "--png",
+                 str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"--png: {tmp_path} is a folder" in err and err.count("\n") == 1
+    assert not tmp_path.with_name(tmp_path.name + ".png").exists()
+    assert main(["simulate", "fig4_holonomic_go_round", "--csv", str(tmp_path)]) == 2
+    assert f"--csv: {tmp_path} is a folder" in capsys.readouterr().err
+    # a name without .png is written as given, still a PNG
+    plot = tmp_path / "map"
+    assert main(["basin", "fig4_holonomic_go_round", "--resolution", "3", "--duration", "1",
+                 "--png", str(plot)]) == 0
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

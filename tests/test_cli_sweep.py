@@ -218,6 +218,14 @@ def test_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert "not allowed with argument" in capsys.readouterr().err
     assert main(["sweep", str(tmp_path / "none.toml"), "--serial"]) == 2
     assert capsys.readouterr().err.startswith(f"error: {tmp_path / 'none.toml'}: <file>: ")
+    # a folder as --png or --summary: refused before the study runs (nothing written)
+    out = tmp_path / "t.parquet"
+    for flag in ("--png", "--summary"):
+        assert main(["sweep", str(study), "--serial", "--out", str(out), flag,
+                     str(tmp_path)]) == 2
+        err = capsys.readouterr().err
+        assert f"{flag}: {tmp_path} is a folder" in err and err.count("\n") == 1, err
+        assert not out.exists() and not (tmp_path / "t.parquet.parts").exists()
 
 
 def test_missing_extra_names_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

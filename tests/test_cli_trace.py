@@ -70,3 +70,22 @@ def test_bad_scene(cli: CliRunner) -> None:
     res = cli("trace", "no_such_scene")
     assert res.returncode == 2 and res.stderr.count("\n") == 1
     assert "no_such_scene" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_long_trace_needs_allow_long_and_shows_progress(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import trace as cli_trace
+
+    # 10 000 steps of a 2-obstacle scene: 30 000 units, within the limit; 20 000 steps are
+    # refused by the 10 000-step cap; a lowered limit stands for a long run
+    monkeypatch.setattr(cli_trace, "MAX_TRACE_WORK", 30)
+    monkeypatch.setattr(cli_trace, "PROGRESS_MIN_WORK", 30)
+    argv = ["trace", "fig4_holonomic_go_round", "--steps", "20", "--json"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--steps: 20 steps x 3 (obstacles + 1) is 60, over the interactive limit of 30; " \
+           "add --allow-long" in err and err.count("\n") == 1
+    assert main([*argv, "--allow-long"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["steps"] == 20
+    assert "trace [" in out.err and "s left" in out.err and "100%" in out.err

@@ -643,3 +643,27 @@ def test_noisy_basin_does_not_depend_on_the_chunk_size() -> None:
     clean = sim.basin_map(_world("fig4_holonomic_trapped_kt0"), 5, 20.0, 0.02)
     assert sim.STATUS_NAMES[clean.outcome[0, 2]] == "stuck"
     assert sim.STATUS_NAMES[a.outcome[0, 2]] != "stuck"
+
+
+def test_noisy_basin_does_not_depend_on_the_robot_batches() -> None:
+    # batches bound the memory of a large map (robots x obstacles); each robot keeps its
+    # own noise and the human its walk, so the map is the same
+    world = _noisy("fig6_car_follows_human", 0.05, seed=3)
+    one = sim.basin_map(world, 4, 3.0, 0.02, batch=10_000)
+    fractions: list[float] = []
+    batched = sim.basin_map(world, 4, 3.0, 0.02, batch=5, progress=fractions.append)
+    np.testing.assert_array_equal(one.outcome, batched.outcome)
+    np.testing.assert_array_equal(one.time, batched.time)
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert sim.BASIN_BATCH_TERMS // (world.field.n_obstacles + 1) >= 1000
+
+
+def test_simulate_reports_progress_and_keeps_the_same_trajectory() -> None:
+    world = _world("fig4_holonomic_trapped_kt0")
+    fractions: list[float] = []
+    a = sim.simulate(world, 25.0, 0.01, progress=fractions.append)
+    assert fractions == [k * sim.PROGRESS_STEPS / 2500 for k in range(1, 3)]
+    b = sim.simulate(world, 25.0, 0.01)
+    assert len(a.t) == 2501 and a.t.dtype == np.float64 and a.pose.shape == (2501, 4)
+    np.testing.assert_array_equal(a.pose, b.pose)
+    np.testing.assert_array_equal(a.speed, b.speed)

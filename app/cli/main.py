@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from app.cli.common import (
+    ALLOW_LONG,
     DEFAULT_SCENE,
     EXIT_USAGE,
     UsageError,
@@ -60,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     trace.add_argument("--search-every", type=_positive_int, default=1, metavar="N",
                        help="a full critical-point search every N steps to catch points "
                        "that are born (default 1)")
+    _add_allow_long(trace)
     trace.add_argument("--json", action="store_true", help="print one JSON document")
 
     simulate = sub.add_parser("simulate", help="run the scene's robot (and human)")
@@ -69,17 +71,21 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--k-t", type=finite_float, default=None, help="override field.k_t")
     simulate.add_argument("--seed", type=seed_number, default=None,
                           help="seed of the sensor noise (overrides simulation.seed)")
+    _add_allow_long(simulate)
     simulate.add_argument("--json", action="store_true")
     simulate.add_argument("--csv", default=None, help="write one row per step to this file")
 
     basin = sub.add_parser("basin", help="outcome map over a grid of robot start positions")
     basin.add_argument("scene")
-    basin.add_argument("--resolution", type=int, default=50, help="starts per side")
+    basin.add_argument("--resolution", type=_int, default=50,
+                       help="starts per side (default 50; at most 200, or 1000 with "
+                       f"{ALLOW_LONG})")
     basin.add_argument("--duration", type=positive_float, default=None, help="seconds")
     basin.add_argument("--dt", type=positive_float, default=None, help="time step, s")
     basin.add_argument("--k-t", type=finite_float, default=None, help="override field.k_t")
     basin.add_argument("--seed", type=seed_number, default=None,
                        help="seed of the sensor noise (overrides simulation.seed)")
+    _add_allow_long(basin)
     basin.add_argument("--json", action="store_true")
     basin.add_argument("--png", default=None, help="write the outcome map as a PNG")
 
@@ -101,6 +107,19 @@ def build_parser() -> argparse.ArgumentParser:
                        "document")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return parser
+
+
+def _add_allow_long(p: argparse.ArgumentParser) -> None:
+    p.add_argument(ALLOW_LONG, action="store_true",
+                   help="run even beyond the interactive limits (about a minute of work; "
+                   "see README, Limits), up to the hard caps, with a progress bar on stderr")
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
 
 
 def _trace_steps(text: str) -> int:

@@ -9,7 +9,11 @@ the contract's JSON document (``qhcore.sim.summary``) and writes one CSV row per
 starts a robot at every node of an N x N grid over the bounds and prints the outcome per
 start (``outcome`` rows indexed [iy][ix], ``time`` likewise, ``counts``), and writes a PNG
 map (matplotlib if importable, else a small built-in PNG writer). Long runs draw a
-progress bar on stderr.
+progress bar with the time left on stderr.
+
+Both refuse, in one line and before any work, a run over the interactive limits of
+:mod:`app.cli.common` (``simulate``: steps; ``basin``: starts per side and starts x steps x
+(obstacles + 1)) unless ``--allow-long`` is given, and an output path that is a folder.
 
 Extra keys of the ``simulate`` document: ``stuck_kind`` ("saddle", "trap" or
 "short_of_goal", null when the outcome is not "stuck"; :func:`qhcore.sim.stuck_kinds`) and
@@ -33,7 +37,18 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from app.cli.common import UsageError, load_cli_scene
+from app.cli.common import (
+    HARD_BASIN_RESOLUTION,
+    HARD_RUN_STEPS,
+    MAX_BASIN_RESOLUTION,
+    MAX_BASIN_WORK,
+    MAX_RUN_STEPS,
+    Progress,
+    UsageError,
+    check_cost,
+    load_cli_scene,
+    output_path,
+)
 from qhcore import sim
 from qhcore.scene import Scene
 
@@ -47,6 +62,8 @@ OUTCOME_RGB = np.array([
 ], dtype=np.uint8)
 PROGRESS_MIN_WORK = 2_000_000
 """Robot-steps above which basin draws a progress bar."""
+PROGRESS_MIN_STEPS = 15_000
+"""Steps above which simulate draws a progress bar (about 3 s at 5000 steps/s)."""
 
 
 def _scene_with_robot(name: str) -> Scene:
@@ -56,21 +73,32 @@ def _scene_with_robot(name: str) -> Scene:
     return scene
 
 
-def _timing(scene: Scene, args: argparse.Namespace) -> tuple[float, float]:
+def _timing(scene: Scene, args: argparse.Namespace, *, interactive: bool = True
+            ) -> tuple[float, float]:
+    """``(duration, dt)`` from the flags or the scene, refused over the step limits
+    (``interactive``: also over :data:`MAX_RUN_STEPS` unless --allow-long)."""
     duration = args.duration or (scene.simulation.duration if scene.simulation else 30.0)
     dt = args.dt or (scene.simulation.dt if scene.simulation else 0.01)
     if dt > duration:
         raise UsageError(f"--dt: {dt} is longer than --duration {duration}")
-    if duration / dt > 10_000_000:
-        raise UsageError(f"--dt: {dt} gives more than 10^7 steps over {duration} s")
+    steps = duration / dt
+    what = f"{duration:g} s in steps of {dt:g} s is {steps:.6g} steps"
+    check_cost("--duration/--dt", what, steps, MAX_RUN_STEPS if interactive else math.inf,
+               getattr(args, "allow_long", False), hard=HARD_RUN_STEPS)
     return duration, dt
 
 
 def run_simulate(args: argparse.Namespace) -> int:
     scene = _scene_with_robot(args.scene)
     duration, dt = _timing(scene, args)
+    if args.csv:
+        output_path("--csv", args.csv)
     world = sim.build_world(scene, k_t=args.k_t, seed=args.seed)
-    result = sim.simulate(world, duration, dt)
+    steps = max(1, round(duration / dt))
+    progress = Progress(sys.stderr, "simulate") if steps >= PROGRESS_MIN_STEPS else None
+    result = sim.simulate(world, duration, dt, progress=progress)
+    if progress is not None:
+        progress(1.0)  # also when the run ended early (the goal reached)
     doc = sim.summary(world, result.final)
     doc["seed"] = world.seed
     doc["duration"] = duration
@@ -121,36 +149,30 @@ def _text_summary(doc: dict[str, Any]) -> str:
     return line
 
 
-class _Progress:
-    """A one-line progress bar on stderr."""
-
-    def __init__(self, stream: TextIO, label: str) -> None:
-        self.stream = stream
-        self.label = label
-        self.last = -1
-
-    def __call__(self, fraction: float) -> None:
-        pct = int(100 * fraction)
-        if pct == self.last:
-            return
-        self.last = pct
-        n = pct // 4
-        self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (25 - n)}] {pct:3d}%")
-        if pct >= 100:
-            self.stream.write("\n")
-        self.stream.flush()
+_Progress = Progress  # (the name basin's bar had)
 
 
 def run_basin(args: argparse.Namespace) -> int:
     scene = _scene_with_robot(args.scene)
-    if not 2 <= args.resolution <= 1000:
-        raise UsageError(f"--resolution: must be between 2 and 1000, got {args.resolution}")
-    duration, dt = _timing(scene, args)
+    n = args.resolution
+    if not 2 <= n <= HARD_BASIN_RESOLUTION:
+        raise UsageError(f"--resolution: must be between 2 and {HARD_BASIN_RESOLUTION}, "
+                         f"got {n}")
+    check_cost("--resolution", f"{n} starts per side", n, MAX_BASIN_RESOLUTION,
+               getattr(args, "allow_long", False))
+    duration, dt = _timing(scene, args, interactive=False)
+    steps = duration / dt
+    terms = len(scene.obstacles) + 1
+    check_cost("--resolution/--duration", f"{n} x {n} starts x {steps:.6g} steps x {terms} "
+               f"(obstacles + 1) is {n * n * steps * terms:.3g}", n * n * steps * terms,
+               MAX_BASIN_WORK, getattr(args, "allow_long", False))
+    if args.png:
+        output_path("--png", args.png)
     world = sim.build_world(scene, k_t=args.k_t, seed=args.seed)
-    work = args.resolution**2 * duration / dt
-    progress = _Progress(sys.stderr, "basin") if work >= PROGRESS_MIN_WORK else None
-    result = sim.basin_map(world, args.resolution, duration, dt, progress=progress)
-    if progress is not None and progress.last < 100:
+    work = n * n * steps
+    progress = Progress(sys.stderr, "basin") if work >= PROGRESS_MIN_WORK else None
+    result = sim.basin_map(world, n, duration, dt, progress=progress)
+    if progress is not None:
         progress(1.0)
     doc: dict[str, Any] = {
         "resolution": args.resolution,
@@ -227,7 +249,7 @@ def write_outcome_png(path: Path, result: sim.BasinResult, *,
             ax.set_title("outcome by start position")
             ax.legend(handles=[Patch(color=OUTCOME_RGB[c] / 255.0, label=sim.STATUS_NAMES[c])
                                for c in range(1, 5)], loc="upper right", fontsize=8)
-            fig.savefig(path)
+            fig.savefig(path, format="png")  # the name as given: no ".png" appended
             plt.close(fig)
             return "matplotlib"
     write_png_rgb(path, outcome_image(result))

@@ -41,7 +41,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from app.cli.common import UsageError
+from app.cli.common import UsageError, output_path
 from qhcore import study as st
 
 PART_GLOB = "part-*.parquet"
@@ -257,7 +257,9 @@ def _paths(args: argparse.Namespace) -> tuple[Path, Path, Path]:
     stem = out.with_suffix("")
     summary = Path(args.summary) if args.summary else stem.with_name(stem.name + ".summary.json")
     png = Path(args.png) if args.png else stem.with_name(stem.name + ".png")
-    return out, summary, png
+    # checked before the study runs (a folder once got its plot silently as DIR.png)
+    return output_path("--out", out), output_path("--summary", summary), \
+        output_path("--png", png)
 
 
 def run_sweep(args: argparse.Namespace) -> int:
@@ -407,7 +409,7 @@ def plot_summary(path: Path, doc: dict[str, Any], max_panels: int = 12) -> None:
         ax.set_ylabel("fraction of runs")
         ax.set_title(f"{doc['study']} (n = {g['n']})", fontsize=10)
         fig.tight_layout()
-        fig.savefig(path)
+        fig.savefig(path, format="png")
         plt.close(fig)
         return
     xkey, others = keys[0], keys[1:]
@@ -450,5 +452,5 @@ def plot_summary(path: Path, doc: dict[str, Any], max_panels: int = 12) -> None:
     axes[0, 0].legend(fontsize=8, loc="best")
     fig.suptitle(doc["study"], fontsize=10)
     fig.tight_layout()
-    fig.savefig(path)
+    fig.savefig(path, format="png")
     plt.close(fig)

@@ -1,6 +1,9 @@
 """``qh-sandbox trace SCENE [--param KEY] [--range A B] [--steps N] [--json]``: how the
 critical points move, meet and vanish as one scalar key of the scene varies.
 
+A trace over :data:`app.cli.common.MAX_TRACE_WORK` (``--steps`` x (obstacles + 1)) is
+refused unless ``--allow-long`` is given; long ones draw a progress bar on stderr.
+
 ``--json`` prints one document (:func:`qhcore.continuation.trace_to_json`)::
 
     {"parameter": "field.k_t", "range": [0, 2], "steps": 200,
@@ -19,12 +22,14 @@ import argparse
 import json
 import sys
 
-from app.cli.common import UsageError, load_cli_scene
+from app.cli.common import MAX_TRACE_WORK, Progress, UsageError, check_cost, load_cli_scene
 from qhcore.continuation import Trace, trace_critical_points, trace_to_json
 from qhcore.scene import SceneError
 
 MAX_STEPS = 10_000
 """Most grid steps a trace may take (each is a full critical-point search)."""
+PROGRESS_MIN_WORK = 5000
+"""Steps x (obstacles + 1) above which trace draws a progress bar (a few seconds)."""
 
 _WHY = {"range": "the range's end", "event": "an event", "bounds": "the bounds",
         "singular": "a singular centre", "lost": "lost (no step continues it)"}
@@ -47,11 +52,19 @@ def run_trace(args: argparse.Namespace) -> int:
     lo, hi = args.range
     if lo == hi:
         raise UsageError(f"argument --range: the two ends are equal ({lo:g})")
+    work = args.steps * (len(scene.obstacles) + 1)
+    check_cost("--steps", f"{args.steps} steps x {len(scene.obstacles) + 1} (obstacles + 1) "
+               f"is {work}", work, MAX_TRACE_WORK, getattr(args, "allow_long", False))
+    bar = Progress(sys.stderr, "trace") if work >= PROGRESS_MIN_WORK else None
     try:
-        trace = trace_critical_points(scene, args.param, (lo, hi), args.steps,
-                                      search_every=min(args.search_every, args.steps))
+        trace = trace_critical_points(
+            scene, args.param, (lo, hi), args.steps,
+            search_every=min(args.search_every, args.steps),
+            progress=None if bar is None else (lambda k, n: bar(k / n)))
     except SceneError as err:
         raise UsageError(str(err)) from None
+    if bar is not None:
+        bar(1.0)
     if args.json:
         json.dump(trace_to_json(trace), sys.stdout)
         sys.stdout.write("\n")
