@@ -74,3 +74,22 @@ def test_axis_labels_tell_every_tick_apart_at_the_limits_corners(
 def test_labels_are_at_least_14_px_on_a_1080_projector() -> None:
     assert 12.0 * font_scale(1080.0) * 0.72 >= 14.0 - 1e-9
     assert font_scale(1080.0, presentation=True) > font_scale(1080.0)
+
+
+def test_coordinates_in_labels_and_lists_resolve_a_1_mm_scene() -> None:
+    """A 1 mm scene's saddle was labelled "(-0.00000, -0.00000)" and every entry of the
+    Selected list read "(0.00, 0.00)"."""
+    from app.sandbox.analysis import CriticalPoint
+    from app.sandbox.draw import critical_markdown, label_texts
+    from app.sandbox.gui import target_entries
+
+    pts = [CriticalPoint((1.2e-4, -3e-4), "saddle", ()),
+           CriticalPoint((1.3e-4, -3e-4), "stable node", ())]
+    assert label_texts(pts, 1e-3) == ["0: saddle (0.00012000, -0.00030000)",
+                                      "1: stable node (0.00013000, -0.00030000)"]
+    assert "| 0.000120000 |" in critical_markdown(pts, extent=1e-3)
+    assert label_texts(pts, 3.5)[0] == "0: saddle (0.00012, -0.00030)"  # as before
+    scene = corner_scene(corner_bounds("min", 0, 0))
+    entries = list(target_entries(scene))
+    coords = [e.split(" (", 1)[1] for e in entries]
+    assert len(set(coords)) == len(coords), entries

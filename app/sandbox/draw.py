@@ -114,8 +114,19 @@ def kind_text(c: CriticalPoint) -> str:
     return kind + (" (inside a body)" if c.inside_obstacle else "")
 
 
-def _critical_text(i: int, c: CriticalPoint) -> str:
-    return f"{i}: {kind_text(c)} ({c.position[0]:.5f}, {c.position[1]:.5f})"
+def places(extent: float, base: int) -> int:
+    """Decimals for coordinates in a scene of ``extent`` units: ``base`` for a scene of a
+    few units, more for a smaller one (a 1 mm scene's saddle was "(-0.00000, -0.00000)").
+
+    >>> places(3.5, 5), places(160.0, 5), places(1e-3, 5)
+    (5, 5, 8)
+    """
+    return base + max(0, -math.floor(math.log10(extent)))
+
+
+def _critical_text(i: int, c: CriticalPoint, extent: float = 1.0) -> str:
+    d = places(extent, 5)
+    return f"{i}: {kind_text(c)} ({c.position[0]:.{d}f}, {c.position[1]:.{d}f})"
 
 
 def marker_rgb(c: CriticalPoint) -> tuple[int, int, int]:
@@ -146,7 +157,7 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
     if nodes.frame is not None and key == nodes.key:
         for i, (c, zi) in enumerate(zip(points, z, strict=True)):
             nodes.markers[i].position = (c.position[0], c.position[1], float(zi))
-            nodes.labels[i].text = _critical_text(i, c)
+            nodes.labels[i].text = _critical_text(i, c, extent)
             nodes.labels[i].visible = _label_visible(c, placements, i)
         return
     nodes.key = key
@@ -160,7 +171,7 @@ def draw_critical(api: viser.SceneApi, nodes: CriticalNodes, points: list[Critic
             position=(c.position[0], c.position[1], float(zi)), subdivisions=2))
         anchor = placements[i].anchor if placements is not None else "bottom-center"
         nodes.labels.append(api.add_label(
-            f"/critical/p{i}/label", _critical_text(i, c), position=(0.0, 0.0, 0.0),
+            f"/critical/p{i}/label", _critical_text(i, c, extent), position=(0.0, 0.0, 0.0),
             font_screen_scale=font, anchor=anchor,  # type: ignore[arg-type]
             visible=_label_visible(c, placements, i)))
 
@@ -173,8 +184,8 @@ def _label_visible(c: CriticalPoint, placements: Sequence[Placement] | None, i: 
     return placements is None or placements[i].visible
 
 
-def label_texts(points: Sequence[CriticalPoint]) -> list[str]:
-    return [_critical_text(i, c) for i, c in enumerate(points)]
+def label_texts(points: Sequence[CriticalPoint], extent: float = 1.0) -> list[str]:
+    return [_critical_text(i, c, extent) for i, c in enumerate(points)]
 
 
 def label_priority(points: Sequence[CriticalPoint]) -> list[int]:
@@ -184,14 +195,15 @@ def label_priority(points: Sequence[CriticalPoint]) -> list[int]:
 
 
 def critical_markdown(points: list[CriticalPoint], rings: Sequence[RestAnnulus] = (),
-                      done: bool = True) -> str:
+                      done: bool = True, extent: float = 1.0) -> str:
     """The panel's table of critical points (and rest rings round a standing human)."""
     if not done:
         return "_Critical points of the robot's field: computed when the drag ends._"
     lines = []
     if points:
         lines = ["| # | kind | x | y |", "|---|---|---|---|"]
-        lines += [f"| {i} | {kind_text(c)} | {c.position[0]:.6f} | {c.position[1]:.6f} |"
+        d = places(extent, 6)
+        lines += [f"| {i} | {kind_text(c)} | {c.position[0]:.{d}f} | {c.position[1]:.{d}f} |"
                   for i, c in enumerate(points)]
     else:
         lines = ["_No critical point inside the bounds._"]
@@ -217,8 +229,9 @@ def draw_inspect(api: viser.SceneApi, nodes: CriticalNodes, local: SurfaceMesh |
     api.add_icosphere("/inspect/point", radius=0.03 * half_width,
                       color=KIND_RGB.get(point.kind, (200, 200, 200)),
                       position=(point.position[0], point.position[1], zmin))
-    api.add_label("/inspect/label", f"{point.kind} at ({point.position[0]:.6f}, "
-                  f"{point.position[1]:.6f}); close-up of log10 |v|, +-{half_width:.3g}",
+    d = max(6, places(half_width, 3))
+    api.add_label("/inspect/label", f"{point.kind} at ({point.position[0]:.{d}f}, "
+                  f"{point.position[1]:.{d}f}); close-up of log10 |v|, +-{half_width:.3g}",
                   position=(point.position[0], point.position[1], top + 0.1 * half_width),
                   anchor="bottom-center")
     # a stick from the point up through the surface, and the symmetry axis x = 0 drawn

@@ -16,6 +16,7 @@ import numpy as np
 import viser
 import viser.uplot
 
+from app.sandbox.draw import places
 from app.sandbox.interaction import move_target, target_position
 from app.sandbox.safe_text import plain_text, untrusted_markdown
 from app.sandbox.state import SandboxState, ViewParams
@@ -573,12 +574,13 @@ def target_entries(scene: Scene) -> dict[str, str]:
     goal (0.00, 1.00)
     robot start (0.00, -1.50)
     """
-    out = {f"obstacle {i} ({o.position[0]:.2f}, {o.position[1]:.2f})": f"obstacle:{i}"
+    d = places(scene.extent, 2)
+    out = {f"obstacle {i} ({o.position[0]:.{d}f}, {o.position[1]:.{d}f})": f"obstacle:{i}"
            for i, o in enumerate(scene.obstacles)}
     for name, label in (("goal", "goal"), ("human", "human"), ("robot", "robot start")):
         part = getattr(scene, name)
         if part is not None:
-            out[f"{label} ({part.position[0]:.2f}, {part.position[1]:.2f})"] = name
+            out[f"{label} ({part.position[0]:.{d}f}, {part.position[1]:.{d}f})"] = name
     return out
 
 
@@ -709,7 +711,8 @@ def sync_view(h: GuiHandles, view: ViewParams, time_scale: float) -> None:
 
 
 def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> None:
-    opts = tuple(f"{i}: ({o.position[0]:.2f}, {o.position[1]:.2f})"
+    d = places(scene.extent, 2)
+    opts = tuple(f"{i}: ({o.position[0]:.{d}f}, {o.position[1]:.{d}f})"
                  for i, o in enumerate(scene.obstacles)) or ("-",)
     h.obstacle_select.options = opts
     if selected is None or selected >= len(scene.obstacles):

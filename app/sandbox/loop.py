@@ -381,7 +381,8 @@ class SandboxLoop(threading.Thread):
             else "log_speed"
         _set_content(self.gui.legend, legend_html(mode, res.height.quantiles))
         _set_content(self.gui.critical_list,
-                     draw.critical_markdown(res.critical, res.rest_annuli, res.critical_done))
+                     draw.critical_markdown(res.critical, res.rest_annuli, res.critical_done,
+                                            snap.scene.extent))
         opts = tuple(f"{i}: {draw.kind_text(c)}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
             self.gui.critical_select.options = opts
@@ -437,7 +438,8 @@ class SandboxLoop(threading.Thread):
             ax_px, ax_front = view.project(np.array([a.position for a in specs]))
             blocked += [label_box(p, a.text, AXIS_FONT * font, a.anchor)
                         for a, p, f in zip(specs, ax_px, ax_front, strict=True) if f]
-            texts, prio = draw.label_texts(res.critical), draw.label_priority(res.critical)
+            texts = draw.label_texts(res.critical, snap.scene.extent)
+            prio = draw.label_priority(res.critical)
             pts = np.c_[xy, z + marker_px].reshape(-1, 3)
             if events:
                 # the trace's events take part: their labels never cover a point's
@@ -634,7 +636,8 @@ class SandboxLoop(threading.Thread):
         phi = None if res.probe.sensed is not None else float(potential(res.field, pt)[0])
         x, y = snap.probe
         z = float(res.height.z_at(pt)[0]) + 0.01 * snap.scene.extent
-        text = (f"({x:.3f}, {y:.3f}): " + (f"Phi = {phi:.4g}, " if phi is not None else "") +
+        d = draw.places(snap.scene.extent, 3)
+        text = (f"({x:.{d}f}, {y:.{d}f}): " + (f"Phi = {phi:.4g}, " if phi is not None else "") +
                 f"v = ({v[0]:.3g}, {v[1]:.3g}), |v| = {sp:.3g}")
         self.stats.probe = {"x": x, "y": y, "vx": float(v[0]), "vy": float(v[1]), "speed": sp,
                             **({"phi": phi} if phi is not None else {})}
