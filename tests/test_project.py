@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -74,3 +75,30 @@ def test_importing_qhcore_loads_no_front_end() -> None:
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def _spellings(value: float) -> set[str]:
+    """How the README may write a limit: 0.001, 100 000, 1e9, 1e7."""
+    out = {f"{value:g}", f"{value:.0e}".replace("e+0", "e").replace("e+", "e")}
+    if float(value).is_integer():
+        out.add(f"{int(value):,}".replace(",", " "))
+    return out
+
+
+def test_readme_limits_section_cites_every_limit_with_its_value() -> None:
+    from app.cli import common
+    from qhcore import scene
+
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("\n## Limits\n", 1)[1].split("\n## ", 1)[0]
+    rows = {m.group(1): line for line in section.splitlines()
+            if (m := re.search(r"\(`([A-Z_]+)`\)", line.split("|")[1] if "|" in line else ""))}
+    names = ["MAX_FILE_BYTES", "MAX_OBSTACLES", "MAX_WAYPOINTS", "MAX_LESSON_STEPS",
+             "MAX_DESCRIPTION", "MAX_MAGNITUDE", "MIN_SIDE", "MAX_SIDE", "MAX_ASPECT",
+             "MAX_OFFSET", "MIN_DT", "MAX_SIM_STEPS"]
+    assert len(names) == len(scene.LIMITS)
+    cli = ["MAX_RUN_STEPS", "MAX_BASIN_RESOLUTION", "MAX_BASIN_WORK", "MAX_TRACE_WORK"]
+    for name in names + cli:
+        value = getattr(scene, name) if name in names else getattr(common, name)
+        assert name in rows, f"README's Limits table has no row for {name}"
+        assert any(s in rows[name] for s in _spellings(value)), (name, value, rows[name])
