@@ -16,10 +16,12 @@ import numpy as np
 import viser
 import viser.uplot
 
+from app.sandbox.draw import places
 from app.sandbox.interaction import move_target, target_position
 from app.sandbox.safe_text import plain_text, untrusted_markdown
 from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
+    MAX_FILE_BYTES,
     LessonStep,
     Scene,
     SceneError,
@@ -29,8 +31,9 @@ from qhcore.scene import (
     scenes_in_lesson_order,
 )
 
-MAX_UPLOAD_BYTES = 1 << 20
-"""Largest scene file an upload may carry (1 MiB); larger ones are refused unread."""
+MAX_UPLOAD_BYTES = MAX_FILE_BYTES
+"""Largest scene file an upload may carry (1 MiB, the scene files' limit); larger ones are
+refused unread."""
 UPLOAD_PART_BYTES = 512 * 1024
 """viser's client sends a file in parts of this size."""
 UPLOAD_PREFIX = "upload: "
@@ -605,12 +608,13 @@ def target_entries(scene: Scene) -> dict[str, str]:
     goal (0.00, 1.00)
     robot start (0.00, -1.50)
     """
-    out = {f"obstacle {i} ({o.position[0]:.2f}, {o.position[1]:.2f})": f"obstacle:{i}"
+    d = places(scene.extent, 2)
+    out = {f"obstacle {i} ({o.position[0]:.{d}f}, {o.position[1]:.{d}f})": f"obstacle:{i}"
            for i, o in enumerate(scene.obstacles)}
     for name, label in (("goal", "goal"), ("human", "human"), ("robot", "robot start")):
         part = getattr(scene, name)
         if part is not None:
-            out[f"{label} ({part.position[0]:.2f}, {part.position[1]:.2f})"] = name
+            out[f"{label} ({part.position[0]:.{d}f}, {part.position[1]:.{d}f})"] = name
     return out
 
 
@@ -625,6 +629,16 @@ def target_of_entry(entry: str) -> str | None:
 def _put(handle: Any, value: object) -> None:
     """Write a handle's value (viser's typed setter confuses mypy: "read-only")."""
     handle.value = value
+
+
+def _fine_step(step: float, ndigits: int) -> float:
+    """``step`` rounded to ``ndigits`` decimals, or its power of ten when that rounds to 0
+    (a 1 mm scene's controls step by 1e-6, not by its whole size).
+
+    >>> _fine_step(0.0035, 4), _fine_step(1e-6, 4)
+    (0.0035, 1e-06)
+    """
+    return round(step, ndigits) or 10.0 ** math.floor(math.log10(step))
 
 
 def _set_slider(handle: viser.GuiSliderHandle[float], value: float, hi: float) -> None:
@@ -670,10 +684,10 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
     else:
         _set_slider(h.max_speed, r.max_speed, max(10.0, 2 * r.max_speed))
         h.sensor_range.max = max(2.0 * ext, float(r.sensor_range or 0.0))
-        h.sensor_range.step = round(ext / 1000.0, 4) or 0.001
+        h.sensor_range.step = _fine_step(ext / 1000.0, 4)
         _put(h.sensor_range, float(r.sensor_range) if r.sensor_range else h.sensor_range.max)
         h.sensor_noise.max = max(0.05 * ext, float(r.sensor_noise))
-        h.sensor_noise.step = round(ext / 10000.0, 5) or 0.0001
+        h.sensor_noise.step = _fine_step(ext / 10000.0, 5)
         _put(h.sensor_noise, float(r.sensor_noise))
     hum = scene.human
     for handle in (h.human_speed, h.follow_distance, h.safety_distance):
@@ -687,9 +701,9 @@ def sync_gui(h: GuiHandles, scene: Scene, scene_key: str | None) -> None:
         for handle, value in ((h.follow_distance, hum.follow_distance),
                               (h.safety_distance, hum.safety_distance)):
             handle.max = max(ext, 2 * value)
-            handle.step = round(ext / 1000.0, 4) or 0.001
+            handle.step = _fine_step(ext / 1000.0, 4)
             _put(handle, value)
-    h.position.step = round(ext / 1000.0, 4) or 0.001
+    h.position.step = _fine_step(ext / 1000.0, 4)
 
 
 def sync_lesson(h: GuiHandles, lesson: tuple[LessonStep, ...], step: int) -> None:
@@ -731,7 +745,8 @@ def sync_view(h: GuiHandles, view: ViewParams, time_scale: float) -> None:
 
 
 def sync_obstacle_editor(h: GuiHandles, scene: Scene, selected: int | None) -> None:
-    opts = tuple(f"{i}: ({o.position[0]:.2f}, {o.position[1]:.2f})"
+    d = places(scene.extent, 2)
+    opts = tuple(f"{i}: ({o.position[0]:.{d}f}, {o.position[1]:.{d}f})"
                  for i, o in enumerate(scene.obstacles)) or ("-",)
     h.obstacle_select.options = opts
     if selected is None or selected >= len(scene.obstacles):

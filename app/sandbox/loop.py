@@ -24,7 +24,14 @@ import viser
 from app.sandbox import draw
 from app.sandbox.analysis import CriticalPoint
 from app.sandbox.camera import Pose as CameraPoseT
-from app.sandbox.camera import fly, interest_box, overview_pose, set_reset_pose, top_pose
+from app.sandbox.camera import (
+    fit_clip,
+    fly,
+    interest_box,
+    overview_pose,
+    set_reset_pose,
+    top_pose,
+)
 from app.sandbox.compute import (
     ComputePool,
     FieldFrame,
@@ -200,12 +207,18 @@ class SandboxLoop(threading.Thread):
             except Exception as exc:  # keep the sandbox alive; show the problem in the panel
                 if self.state.closed:
                     break
-                what = f"{type(exc).__name__}: {exc}"[:160]
+                what = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]  # one line
                 if what != last_error:  # one traceback per distinct error, not one a frame
                     traceback.print_exc()
                     last_error, backoff = what, ERROR_RETRY_S[0]
                 else:
                     backoff = min(2.0 * backoff, ERROR_RETRY_S[1])
+                # a scene that fails to draw is taken back, so the panel and the view never
+                # show different scenes; the next pass redraws the one the view shows
+                if self.state.revert_to_drawn(
+                        f"Could not draw that scene ({what}); the last one is back. See the "
+                        "server log."):
+                    continue
                 self.state.set_message(
                     f"Internal error while drawing ({what}); see the server log.")
                 time.sleep(backoff)
@@ -286,6 +299,7 @@ class SandboxLoop(threading.Thread):
                 self._draw_robot(snap)
         self.target.flush()
         if frame is not None:
+            self.state.mark_drawn(snap)
             self.updated.set()
 
     def _send_reset_poses(self, snap: Snapshot) -> None:
@@ -367,7 +381,8 @@ class SandboxLoop(threading.Thread):
             else "log_speed"
         _set_content(self.gui.legend, legend_html(mode, res.height.quantiles))
         _set_content(self.gui.critical_list,
-                     draw.critical_markdown(res.critical, res.rest_annuli, res.critical_done))
+                     draw.critical_markdown(res.critical, res.rest_annuli, res.critical_done,
+                                            snap.scene.extent))
         opts = tuple(f"{i}: {draw.kind_text(c)}" for i, c in enumerate(res.critical)) or ("-",)
         if tuple(self.gui.critical_select.options) != opts:
             self.gui.critical_select.options = opts
@@ -423,7 +438,8 @@ class SandboxLoop(threading.Thread):
             ax_px, ax_front = view.project(np.array([a.position for a in specs]))
             blocked += [label_box(p, a.text, AXIS_FONT * font, a.anchor)
                         for a, p, f in zip(specs, ax_px, ax_front, strict=True) if f]
-            texts, prio = draw.label_texts(res.critical), draw.label_priority(res.critical)
+            texts = draw.label_texts(res.critical, snap.scene.extent)
+            prio = draw.label_priority(res.critical)
             pts = np.c_[xy, z + marker_px].reshape(-1, 3)
             if events:
                 # the trace's events take part: their labels never cover a point's
@@ -531,6 +547,7 @@ class SandboxLoop(threading.Thread):
             else:
                 kind = str(request)
                 pose = self._camera_pose(snap, kind, client.camera)
+            fit_clip(client.camera, snap.scene.extent)
             fly(client.camera, pose)
             self.stats.camera, self.stats.camera_pose = kind, pose
             # viser's own Reset View returns to this scene's overview; its target goes out
@@ -577,7 +594,10 @@ class SandboxLoop(threading.Thread):
         sing = res.probe.singular_points()
         p = np.asarray(point.position)
         dist = float(np.min(np.linalg.norm(sing - p, axis=1))) if len(sing) else snap.scene.extent
-        half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6)
+        # at least 3e-5 of the point's distance from the origin: the close-up's 61 nodes
+        # stay some float32 steps apart (the browser draws in float32)
+        half = max(min(0.25 * dist, 0.05 * snap.scene.extent), 1e-6 * snap.scene.extent,
+                   3e-5 * float(np.max(np.abs(p))))
         local = local_surface(res.probe.velocity,
                               lambda pts: inside_obstacles(res.field, pts), point.position, half)
         base = float(self._height_fn(self._height())(point.position))
@@ -585,6 +605,7 @@ class SandboxLoop(threading.Thread):
         if "camera" in snap.dirty or "inspect" in snap.dirty:
             zc = base + float(local.vertices[:, 2].mean())
             for cam in self.target.cameras():
+                fit_clip(cam, snap.scene.extent, close=3.0 * half)  # a close-up may be tiny
                 # position first: setting it keeps the orientation and drags look_at along
                 cam.position = (p[0], p[1] - 3.0 * half, zc + 2.5 * half)
                 cam.look_at = (p[0], p[1], zc)
@@ -616,7 +637,8 @@ class SandboxLoop(threading.Thread):
         phi = None if res.probe.sensed is not None else float(potential(res.field, pt)[0])
         x, y = snap.probe
         z = float(res.height.z_at(pt)[0]) + 0.01 * snap.scene.extent
-        text = (f"({x:.3f}, {y:.3f}): " + (f"Phi = {phi:.4g}, " if phi is not None else "") +
+        d = draw.places(snap.scene.extent, 3)
+        text = (f"({x:.{d}f}, {y:.{d}f}): " + (f"Phi = {phi:.4g}, " if phi is not None else "") +
                 f"v = ({v[0]:.3g}, {v[1]:.3g}), |v| = {sp:.3g}")
         self.stats.probe = {"x": x, "y": y, "vx": float(v[0]), "vy": float(v[1]), "speed": sp,
                             **({"phi": phi} if phi is not None else {})}
