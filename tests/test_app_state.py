@@ -277,7 +277,8 @@ def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatc
         loop.updated.clear()
         st.load_scene(bad, "upload: oval.json")  # an upload, as the panel's button does
         # the failure, then a whole pass drawn (of the scene that came back)
-        _wait(lambda: "draw" in st.message and loop.updated.is_set(), timeout=10)
+        assert _wait(lambda: "Could not draw" in st.message and st.scene is good
+                     and loop.updated.is_set(), timeout=30)
         assert st.scene is good and st.initial_scene is good and st.scene_key == key
         assert "\n" not in st.message and "ValueError: step 3.6 is too long for" in st.message
         assert "Could not draw that scene" in st.message
@@ -289,8 +290,8 @@ def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatc
         # an edit that cannot be drawn goes back too (and the scene stays editable)
         loop.updated.clear()
         assert st.edit_scene(lambda s: s.with_updates(name="cannot draw: renamed"))
-        assert _wait(lambda: loop.updated.is_set())
-        assert st.scene is good and "Could not draw" in st.message
+        assert _wait(lambda: loop.updated.is_set() and st.scene is good
+                     and "Could not draw" in st.message)
         assert st.edit_scene(lambda s: s.with_updates(name="fine"))
         assert _wait(lambda: st.drawn is not None and st.drawn.scene.name == "fine")
         assert gui.description.content.startswith("### fine")
