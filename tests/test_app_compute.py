@@ -1,22 +1,34 @@
 """The compute pool: frames from worker processes equal the inline ones, every tab gets its
-turn, a dead worker is replaced and its tab redraws, a tab that leaves leaves nothing."""
+turn, a dead worker is replaced and its tab redraws, a tab that leaves leaves nothing, a
+stale request is abandoned where it is, and a killed server's workers end with it."""
 
 from __future__ import annotations
 
 import math
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from app.sandbox.compute import MIN_VERTICES, ComputePool, FieldRequest, compute_frame
+from app.sandbox.compute import (
+    MIN_VERTICES,
+    ComputePool,
+    FieldRequest,
+    Superseded,
+    Ticket,
+    compute_frame,
+)
 from app.sandbox.server import SandboxServer
+from app.sandbox.trace import TRACE_IDLE, TraceSpec
 from app.sandbox.wire import WireClient, has_surface
-from qhcore.scene import resolve_scene
+from qhcore.scene import Scene, resolve_scene
 from tests.test_sensed import wall_scene
 
 
@@ -185,3 +197,162 @@ def test_arrows_follow_the_shown_field() -> None:
     assert a.arrow_points.shape[1:] == (2, 3) and len(a.arrow_points) > 100
     assert not np.allclose(a.arrow_points, b.arrow_points)
     assert compute_frame(FieldRequest(scene, 1600, "phi", 1.0, 0)).arrow_points.size == 0
+
+
+# --- a newer edit abandons a stale compute -------------------------------------------------
+
+def _compute_in_thread(p: ComputePool, req: FieldRequest, ticket: Ticket
+                       ) -> tuple[threading.Thread, dict[str, object]]:
+    out: dict[str, object] = {}
+
+    def run() -> None:
+        try:
+            out["frame"] = p.compute(req, ticket=ticket)
+        except Superseded as stop:
+            out["stop"] = stop
+
+    t = threading.Thread(target=run)
+    t.start()
+    return t, out
+
+
+def _wait_for_stage(p: ComputePool, stage: str, timeout: float = 60.0) -> None:
+    t_end = time.monotonic() + timeout
+    while p.progress()[0][1] != stage:
+        assert time.monotonic() < t_end, p.progress()
+        time.sleep(0.002)
+
+
+def test_a_cancelled_request_stops_where_it_is_and_frees_its_worker() -> None:
+    """Cancelled in a trace (checked after every step) and in the middle of one long
+    stage (the grid of a million vertices: only the signal stops it there; the next check
+    would say "critical"), the request ends where it was and the worker answers the next
+    one at once: the same worker, not a replacement."""
+    scene = resolve_scene("fig4_holonomic_go_round")
+    p = ComputePool(workers=1)
+    try:
+        p.compute(_request())
+        pid = p.worker_pids()
+        trace = FieldRequest(scene, 2500, "phi", 1.0, 4, trace=TraceSpec(100_000, 1))
+        ticket = Ticket()
+        t, out = _compute_in_thread(p, trace, ticket)
+        _wait_for_stage(p, "trace")
+        while p.progress()[0][2] < 3:  # a few steps in
+            time.sleep(0.002)
+        ticket.cancel()
+        t.join(60)
+        stop = out["stop"]
+        assert isinstance(stop, Superseded) and stop.stage == "trace"
+        assert 3 <= stop.steps < 100_000  # abandoned early, not run to its end
+
+        ticket = Ticket()
+        t, out = _compute_in_thread(p, FieldRequest(scene, 1_000_000, "phi", 1.0, 4), ticket)
+        _wait_for_stage(p, "grid")
+        ticket.cancel()
+        t.join(60)
+        stop = out["stop"]
+        assert isinstance(stop, Superseded) and stop.stage == "grid"
+
+        assert p.compute(_request(0.9)).critical  # free at once: the same worker
+        assert p.worker_pids() == pid and p.restarts == 0
+        assert p.superseded == Counter({"trace": 1, "grid": 1})
+        late = Ticket()
+        late.cancel()  # cancelled before it is sent: never sent
+        with pytest.raises(Superseded, match="queued"):
+            p.compute(_request(), ticket=late)
+    finally:
+        p.close()
+
+
+def crowded_scene(n: int = 30) -> Scene:
+    """The Fig. 4 scene with ``n`` obstacles (rows across its lower part): its k_t trace
+    takes most of a second."""
+    s = resolve_scene("fig4_holonomic_go_round")
+    (x0, y0), (x1, _y1) = s.bounds
+    proto = s.obstacles[0].model_dump()
+    obs: list[object] = list(s.obstacles)
+    for i in range(n - len(obs)):
+        r, c = divmod(i, 6)
+        obs.append({**proto, "position": (x0 + (c + 0.5) * (x1 - x0) / 6, y0 + 0.8 + 0.35 * r)})
+    return s.with_updates(obstacles=obs)
+
+
+def test_a_newer_edit_abandons_the_stale_frame_and_draws_the_new_one() -> None:
+    """A tab traces k_t in a scene of 30 obstacles (a second of its worker); while the trace
+    runs, the k_t slider moves: that frame is abandoned mid-trace, never drawn, and the
+    frame drawn next is the new k_t's."""
+    srv = SandboxServer(port=0, workers=1)
+    c = WireClient(srv.url)
+    try:
+        c.hello()
+        c.until(has_surface)
+        (sb,) = srv.sandboxes.values()
+        sb.state.load_scene(crowded_scene(), "crowded")
+        c.until(has_surface)
+        c.drain(0.5)
+        drawn = sb.loop.stats.updates
+        c.set_gui("Trace k_t", True)
+        _wait_for_stage(srv.pool, "trace")
+        c.set_gui("k_t (vortex)", 0.8)
+        c.until(has_surface, timeout=60)
+        stats = sb.loop.stats
+        assert srv.pool.superseded == Counter({"trace": 1}) and stats.abandoned == 1
+        assert srv.pool.superseded_steps[-1] < TRACE_IDLE.steps  # left early
+        assert stats.updates == drawn + 1  # the stale frame was not drawn ...
+        assert stats.drawn_version == sb.state.scene_version  # ... the newest was
+        assert sb.state.scene.field.k_t == 0.8 and stats.trace_branches > 0
+    finally:
+        c.close()
+        srv.stop()
+
+
+HELPER = """
+import threading, time
+from app.sandbox.compute import ComputePool, FieldRequest
+from app.sandbox.trace import TraceSpec
+from qhcore.scene import resolve_scene
+
+if __name__ == "__main__":
+    pool = ComputePool(workers=1)
+    req = FieldRequest(resolve_scene("fig4_holonomic_go_round"), 400, "phi", 1.0, 0,
+                       trace=TraceSpec(10**6, 1))  # hours of work
+    threading.Thread(target=pool.compute, args=(req,), daemon=True).start()
+    while pool.progress()[0][1] != "trace":
+        time.sleep(0.01)
+    print(pool.worker_pids()[0], flush=True)
+    time.sleep(600)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+def test_a_busy_worker_ends_with_its_killed_parent(tmp_path: Path) -> None:
+    """SIGKILL gives the server no chance to stop its workers, and a worker only reads the
+    EOF of its pipe between requests: one in the middle of a long compute ends anyway."""
+    script = tmp_path / "helper.py"
+    script.write_text(HELPER)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                              text=True, cwd=Path(__file__).resolve().parents[1])
+    worker = 0
+    try:
+        assert parent.stdout is not None
+        worker = int(parent.stdout.readline())
+        assert _alive(worker)
+        parent.kill()
+        parent.wait()
+        t_end = time.monotonic() + 10
+        while _alive(worker) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert not _alive(worker)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        if worker and _alive(worker):
+            os.kill(worker, signal.SIGKILL)

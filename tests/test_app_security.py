@@ -323,3 +323,211 @@ def test_dropdown_values_are_only_the_offered_options(server: SandboxServer,
         assert sb.state.scene is before and sb.state.view.surface == "phi"
     finally:
         c.close()
+
+
+def _partial_upload(client: WireClient, declared: int, first_part: int, name: str = "a.toml"
+                    ) -> str:
+    """Announce an upload of two parts and send only the first (``first_part`` bytes)."""
+    transfer = str(uuid.uuid4())
+    button = client.gui_uuid("Upload scene (.toml/.json)")
+    client.send("FileTransferStartUpload", source_component_uuid=button,
+                transfer_uuid=transfer, filename=name, mime_type="", size_bytes=declared,
+                part_count=2)
+    client.send("FileTransferPart", source_component_uuid=button, transfer_uuid=transfer,
+                part_index=0, content=b"x" * first_part)
+    return transfer
+
+
+def _held(server: SandboxServer, sb: Any) -> dict[str, int]:
+    """The unfinished uploads viser buffers for a sandbox's tab: bytes by transfer."""
+    client = next(cl for cid, cl in server.server.get_clients().items()
+                  if server.sandboxes.get(cid) is sb)
+    states = client.gui._current_file_upload_states
+    return {k: sum(len(p) for p in s["parts"].values()) for k, s in list(states.items())}
+
+
+def _handled(client: WireClient, sb: Any, k_t: float) -> None:
+    """Every message sent before has been handled (they are handled in order)."""
+    client.set_gui("k_t (vortex)", k_t)
+    t0 = time.monotonic()
+    while sb.state.scene.field.k_t != k_t and time.monotonic() - t0 < 30:
+        time.sleep(0.02)
+
+
+def test_a_tab_holds_one_unfinished_upload_of_at_most_its_size(
+        server: SandboxServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tab that starts uploads and never finishes them (it once held 367 MiB): a new one
+    replaces the last, parts beyond the size announced drop it, and it expires."""
+    import app.sandbox.gui as gui_module
+
+    c = WireClient(server.url)
+    try:
+        sb = _connected(server, c)
+        for _ in range(20):
+            last = _partial_upload(c, MAX_UPLOAD_BYTES, UPLOAD_PART_BYTES)
+        _handled(c, sb, 0.31)
+        assert _held(server, sb) == {last: UPLOAD_PART_BYTES}  # the newest only
+        _partial_upload(c, 1000, MAX_INCOMING_MESSAGE_BYTES - 1000, "liar.toml")
+        t0 = time.monotonic()
+        while "liar.toml" not in sb.state.message and time.monotonic() - t0 < 30:
+            time.sleep(0.02)
+        assert "liar.toml: more bytes than it announced" in sb.state.message
+        assert _held(server, sb) == {}  # dropped (and the last one replaced)
+        monkeypatch.setattr(gui_module, "UPLOAD_TIMEOUT_S", 0.2)
+        _partial_upload(c, MAX_UPLOAD_BYTES, 1000, "slow.toml")
+        t0 = time.monotonic()
+        while "not finished" not in sb.state.message and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        assert "slow.toml was not finished within" in sb.state.message
+        assert _held(server, sb) == {}
+        while not any("slow.toml" in m for m in sb.loop.stats.notified) and \
+                time.monotonic() - t0 < 30:
+            time.sleep(0.05)  # (the tab is told before it goes)
+    finally:
+        c.close()
+
+
+def _threads() -> int:
+    import threading
+
+    return sum(1 for t in threading.enumerate() if t.name.startswith("qh-sandbox-loop"))
+
+
+def _other_threads() -> list[str]:
+    import threading
+
+    return [th.name for th in threading.enumerate()
+            if not th.name.startswith("ThreadPoolExecutor")]
+
+
+def _rss_mb() -> float:
+    import gc
+
+    gc.collect()  # a closed tab's sandbox is a web of closures: the collector frees it
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def test_connections_per_address_are_limited_and_freed() -> None:
+    """Real websockets from one address: beyond the limit the handshake is refused with a
+    403 saying why, nothing is made for a refused one, a closed one frees its place, and
+    round after round of opening and closing leaves no threads or memory behind."""
+    srv = SandboxServer(port=0, workers=0, max_connections_per_address=4)
+    limit = srv.policy.connections
+    rss: list[float] = []
+    threads: list[int] = []
+    try:
+        for round_ in range(4):
+            tabs = [WireClient(srv.url) for _ in range(4)]
+            for t in tabs:
+                t.hello()
+            for _ in range(10):
+                with pytest.raises(InvalidStatus) as err:
+                    WireClient(srv.url)
+                assert err.value.response.status_code == 403
+                assert b"too many connections from 127.0.0.1" in err.value.response.body
+            assert len(srv.server.get_clients()) == 4 and limit.open_from("127.0.0.1") == 4
+            if round_ == 0:  # a closed one frees its place
+                tabs.pop().close()
+                t0 = time.monotonic()
+                while limit.open_from("127.0.0.1") > 3 and time.monotonic() - t0 < 10:
+                    time.sleep(0.02)
+                tabs.append(WireClient(srv.url))
+                tabs[-1].hello()
+            for t in tabs:
+                t.until(has_surface)
+                t.close()
+            t0 = time.monotonic()
+            while (srv.sandboxes or _threads() or limit.total()) and time.monotonic() - t0 < 30:
+                time.sleep(0.05)
+            assert srv.sandboxes == {} and _threads() == 0 and limit.total() == 0
+            rss.append(_rss_mb())
+            # (viser's thread pool grows up to its 32 threads as it pleases, timers and the
+            # clients' threads end a moment later)
+            t0 = time.monotonic()
+            while len(_other_threads()) > (threads[0] if threads else 1 << 30) and \
+                    time.monotonic() - t0 < 10:
+                time.sleep(0.05)
+            threads.append(len(_other_threads()))
+        assert limit.refused == 40
+        assert rss[-1] - rss[1] < 20, rss  # no growth round after round
+        assert threads[-1] <= threads[0], _other_threads()
+    finally:
+        srv.stop()
+
+
+def test_the_limit_is_a_serve_option(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli.main import main
+    from app.sandbox.security import MAX_CONNECTIONS_PER_ADDRESS
+
+    assert MAX_CONNECTIONS_PER_ADDRESS == 64  # a class behind one NAT address fits
+    assert main(["serve", "--max-connections-per-address", "0"]) == 2
+    assert "--max-connections-per-address" in capsys.readouterr().err
+
+
+def test_new_connections_wait_their_turn(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beyond a burst, new websockets from one address wait in their handshake (a class
+    arriving at once is spread out); one whose turn would come too late is refused."""
+    import threading
+
+    import app.sandbox.security as sec
+
+    monkeypatch.setattr(sec, "NEW_CONNECTION_BURST", 2)
+    monkeypatch.setattr(sec, "NEW_CONNECTIONS_PER_S", 5.0)
+    monkeypatch.setattr(sec, "MAX_HANDSHAKE_WAIT_S", 0.3)
+    srv = SandboxServer(port=0, workers=0)
+    tabs: list[WireClient] = []
+    refused: list[bytes] = []
+
+    def open_one() -> None:
+        try:
+            tabs.append(WireClient(srv.url))
+        except InvalidStatus as err:
+            refused.append(err.response.body)
+
+    try:
+        # four at once: two in the burst, one a turn (0.2 s) later, one two turns later
+        threads = [threading.Thread(target=open_one) for _ in range(4)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(30)
+        limit = srv.policy.connections
+        assert len(tabs) == 3 and limit.paced == 1 and limit.refused == 1
+        assert b"too many new connections from 127.0.0.1" in refused[0]
+    finally:
+        for tab in tabs:
+            tab.close()
+        srv.stop()
+
+
+def test_a_tab_that_sends_edits_too_fast_is_read_slower(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Panel events have a budget of their own per tab (each is work for the server): a
+    tab beyond it is read no further for the while (here: for good), its other messages
+    too; another tab's edits go through as usual."""
+    import app.sandbox.security as sec
+
+    monkeypatch.setattr(sec, "EDIT_BURST", 5)
+    monkeypatch.setattr(sec, "EDITS_PER_S", 1e-3)
+    srv = SandboxServer(port=0, workers=0)
+    flood, other = WireClient(srv.url), WireClient(srv.url)
+    try:
+        a, b = _connected(srv, flood), _connected(srv, other)
+        values = [0.1 * (i + 1) for i in range(20)]
+        for v in values:
+            flood.set_gui("k_t (vortex)", v)
+        t0 = time.monotonic()
+        while a.state.scene.field.k_t != values[4] and time.monotonic() - t0 < 30:
+            time.sleep(0.02)
+        other.set_gui("k_t (vortex)", 1.25)
+        _handled(other, b, 1.5)
+        assert b.state.scene.field.k_t == 1.5  # the other tab is read as usual ...
+        assert a.state.scene.field.k_t == values[4]  # ... the flood stopped at its budget
+    finally:
+        other.close()
+        srv.stop()  # (before: the flooding tab's close would wait for a server not reading)
+        flood.close()

@@ -32,6 +32,29 @@ def test_latest_wins() -> None:
     assert not st.take().dirty  # one snapshot for the whole burst
 
 
+def test_an_edit_abandons_the_compute_in_flight_a_drag_does_not() -> None:
+    """The loop's compute for a snapshot is abandoned by the next scene edit (once), or
+    at once when one came before it started watching; drag moves wait for the next
+    snapshot, so a frame computed during a drag is always drawn."""
+    st = _state()
+    snap = st.take()
+    fired: list[str] = []
+    st.watch_compute(snap.scene_version, lambda: fired.append("stale"))
+    st.drag_edit("obstacle:1", lambda s: move_target(s, "obstacle:1", (0.3, 0.0)))
+    st.set_view(height_scale=2.0)  # a view change is not an edit of the scene
+    assert fired == []
+    st.edit_scene(_set_field("k_t", 0.7))
+    st.edit_scene(_set_field("k_t", 0.8))
+    assert fired == ["stale"]
+    st.unwatch_compute()
+    st.watch_compute(snap.scene_version, lambda: fired.append("late"))  # already stale
+    assert fired == ["stale", "late"]
+    snap = st.take()  # (applies the drag: a new version)
+    st.watch_compute(snap.scene_version, lambda: fired.append("load"))
+    st.load_scene(resolve_scene("rankine_oval"))
+    assert fired == ["stale", "late", "load"]
+
+
 def test_bad_edit_keeps_scene_and_says_why() -> None:
     st = _state()
     before = st.scene

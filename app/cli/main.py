@@ -132,14 +132,22 @@ def _add_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="processes that compute the field (default: one per core; "
                    "0 computes in the server process)")
+    p.add_argument("--max-connections-per-address", type=_positive_int, default=None,
+                   metavar="N", help="browser tabs (websockets) one client address may "
+                   "have open at once (default 64; behind a reverse proxy every tab comes "
+                   "from the proxy's address)")
 
 
 def _serve(args: argparse.Namespace) -> int:
     from app.sandbox.server import ServeError, serve
 
     try:
+        from app.sandbox.security import MAX_CONNECTIONS_PER_ADDRESS
+
+        per_address = args.max_connections_per_address or MAX_CONNECTIONS_PER_ADDRESS
         return serve(scene=args.scene, host=args.host, port=args.port, shared=args.shared,
-                     allow_origins=tuple(args.allow_origin), workers=args.workers)
+                     allow_origins=tuple(args.allow_origin), workers=args.workers,
+                     max_connections_per_address=per_address)
     except ServeError as err:
         raise UsageError(str(err)) from None
 

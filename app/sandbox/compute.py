@@ -17,20 +17,33 @@ streamline density for everybody alike, so the rate per tab stays up (coarser, n
 starved). A worker that dies (killed, out of memory) is replaced and its request sent
 again, so its tab redraws.
 
+Latest wins across the compute too: a request that a newer edit made pointless (the loop
+would not draw it) is abandoned where it is, through its :class:`Ticket`, and the worker
+is free for the next request at once (a big scene's robot view or a trace used to run to
+its end, seconds, for nothing). Workers end with the server however it ends: they read
+EOF from their pipe between requests and watch their parent's sentinel meanwhile, so a
+server killed with SIGKILL leaves no worker computing on.
+
 Nothing here imports viser: workers load numpy, scipy and qhcore only.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import threading
 import time
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnContext
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,8 +80,8 @@ from qhcore.field import (
 from qhcore.scene import Scene
 from qhcore.sensed import SensedField
 
-__all__ = ["ComputePool", "FieldFrame", "FieldProbe", "FieldRequest", "HumanNow", "PoolClosed",
-           "Worker", "compute_frame"]
+__all__ = ["STAGES", "ComputePool", "FieldFrame", "FieldProbe", "FieldRequest", "HumanNow",
+           "PoolClosed", "Superseded", "Ticket", "Worker", "compute_frame"]
 
 
 HumanNow = tuple[tuple[float, float], tuple[float, float], int]
@@ -166,15 +179,21 @@ def _human_state(scene: Scene, human: HumanNow | None) -> hm.HumanState | None:
                          target=int(target))
 
 
-def compute_frame(req: FieldRequest) -> FieldFrame:
+def compute_frame(req: FieldRequest, check: Callable[[str], None] | None = None
+                  ) -> FieldFrame:
     """The field layers of a scene (pure: runs in a worker process or in the caller).
 
     The scene's view shows the scene's field with the human's term where the human is
     now; the robot's view the command field its robot follows (sensor range and fade,
     the human as goal or obstacle with its speed term), its traps flagged. The trace (of
-    the scene's field, over k_t) passes through the scene's critical points shown."""
+    the scene's field, over k_t) passes through the scene's critical points shown.
+
+    ``check(stage)`` is called as each of :data:`STAGES` begins (and after every step of
+    the trace); it raises to abandon the frame (see :class:`Ticket`)."""
+    step = check if check is not None else _no_check
     t0 = time.perf_counter()
     scene = req.scene
+    step("grid")
     hs = _human_state(scene, req.human)
     human_xy = None if hs is None else (float(hs.position[0]), float(hs.position[1]))
     f = compile_field(scene, human_position=human_xy) if scene.human is not None \
@@ -192,38 +211,48 @@ def compute_frame(req: FieldRequest) -> FieldFrame:
         line_field = world.field
         mode = "log_speed"
         if req.critical:
+            step("critical")
             crit = sensed_critical_points(sensed)
     else:
         g = sample_grid(f, scene.bounds, nx, ny)  # one field evaluation shared by all layers
         line_field = f
         mode = "phi" if req.surface == "phi" else "log_speed"
         if req.critical:
+            step("critical")
             crit, rings = critical_points(f, scene.bounds, sample=g)
+    step("surface")
     mesh = build_surface(f, scene.bounds, mode=mode,  # type: ignore[arg-type]
                          height_scale=req.height_scale, sample=g)
     pts = np.zeros((0, 2, 3), np.float32)
     rgb = np.zeros((0, 2, 3), np.uint8)
     speeds: tuple[float, float] | None = None
     if req.density > 0:
+        step("streamlines")
         goal_r = 0.0 if scene.goal is None or scene.human is not None else scene.goal.radius
         seg, sp = streamline_segments(line_field, scene.bounds, req.density, sample=g,
                                       goal_radius=goal_r)
         if len(seg):
             pts, rgb, speeds = _lift_lines(mesh.height, seg, sp, scene.extent)
     probe = FieldProbe(f, sensed)
+    if req.arrows:
+        step("arrows")
     arrows, arrow_rgb = (_arrows(probe, mesh.height, scene) if req.arrows
                          else (np.zeros((0, 2, 3), np.float32), np.zeros((0, 3), np.uint8)))
     trace, trace_ms, trace_for = None, 0.0, None
     if req.trace is not None:
+        step("trace")
         t1 = time.perf_counter()
         trace_for = (trace_key(scene, human_xy), req.trace)
         # the points drawn, when they are the scene field's (not the robot's view)
         known = [(c.position, c.kind) for c in crit] if sensed is None else []
         trace, computed = frame_trace(trace_for[0], req.trace, scene.field.k_t, known,
-                                      req.trace_reuse)
+                                      req.trace_reuse,
+                                      progress=lambda _k, _n: step(TRACE_STEP))
         if computed:
             trace_ms = 1e3 * (time.perf_counter() - t1)
-    return FieldFrame(field=f, probe=probe, height=mesh.height, surface_glb=surface_glb(mesh),
+    step("glb")
+    glb = surface_glb(mesh)
+    return FieldFrame(field=f, probe=probe, height=mesh.height, surface_glb=glb,
                       nx=nx, ny=ny, line_points=pts, line_colors=rgb, line_speeds=speeds,
                       critical=crit,
                       rest_annuli=rings, arrow_points=arrows, arrow_colors=arrow_rgb,
@@ -260,12 +289,135 @@ def _lift_lines(hm: HeightMap, seg: NDArray[np.float32], sp: NDArray[np.float32]
     return pts, hot_colours((ls - lo) / max(hi - lo, 1e-9)), (10.0 ** lo, 10.0 ** hi)
 
 
-def _serve_requests(conn: Connection) -> None:
-    """A worker process: answer :class:`FieldRequest`s on ``conn`` until it closes.
+# -- abandoning a stale request ------------------------------------------------------------
+
+STAGES = ("queued", "grid", "critical", "surface", "streamlines", "arrows", "trace", "glb")
+"""The stages of :func:`compute_frame`, in order (where an abandoned request stopped)."""
+TRACE_STEP = "trace step"
+"""What :func:`compute_frame` checks after each step of a trace (its stage: "trace")."""
+
+
+class Superseded(Exception):
+    """A newer edit made the request pointless and it was abandoned in ``stage``."""
+
+    def __init__(self, stage: str, steps: int = 0) -> None:
+        super().__init__(f"abandoned for a newer edit (in {stage})")
+        self.stage = stage
+        """The :data:`STAGES` entry the request had reached."""
+        self.steps = steps
+        """Trace steps it had done (when it stopped in the trace)."""
+
+
+class _Abandon(BaseException):
+    """Raised inside a compute to abandon it: a BaseException, so that no ``except
+    Exception`` on the way (qhcore's, scipy's) mistakes it for a failure and goes on."""
+
+
+def _no_check(_stage: str) -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class _Abandoned:
+    """A worker's answer to a request it abandoned."""
+
+    stage: str
+    steps: int
+
+
+class Ticket:
+    """One field request's claim, cancellable from any thread (:meth:`cancel`).
+
+    Why cooperative checks plus a signal: the stages of :func:`compute_frame` call a
+    check as each begins and after every step of a trace, which catches most of a long
+    compute, but a single stage can run for seconds (the robot's view of a scene of 200
+    obstacles spends 9 s finding its critical points) and lives in qhcore, which knows
+    nothing of tabs. So cancelling also sends the worker SIGUSR1, whose handler raises
+    between two bytecodes of whatever the worker runs, when (and only when) the request it
+    computes is the cancelled one: the handler compares the request's number with the
+    highest cancelled number in the memory the two processes share, so a late signal never
+    stops a newer request, and an idle worker ignores it. Terminating the worker instead
+    would cost a fresh interpreter, its imports and warm-up (0.8 s of CPU here) for every
+    edit that lands during a long compute; a flood of edits would spend the machine on
+    restarts. Computing in the caller (``workers=0``) the checks alone apply.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._cancelled = False
+        self._bound: tuple[_Worker, int] | None = None
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancelled
+
+    def cancel(self) -> None:
+        """Abandon the request (before it is sent: it never is); never blocks."""
+        with self._lock:
+            self._cancelled = True
+            if self._bound is not None:
+                self._bound[0].cancel(self._bound[1])
+
+    def _bind(self, worker: _Worker, seq: int) -> bool:
+        with self._lock:
+            if self._cancelled:
+                return False
+            self._bound = (worker, seq)
+            return True
+
+    def _unbind(self) -> None:
+        with self._lock:
+            self._bound = None
+
+    def check(self, stage: str) -> None:
+        """The in-process check (``workers=0``)."""
+        if self._cancelled:
+            raise _Abandon("trace" if stage == TRACE_STEP else stage)
+
+
+# shared words of a worker (int64): what the parent cancelled, whether the worker listens
+# for the cancel signal, which request it computes, in which stage, how many trace steps
+_CANCELLED, _READY, _SEQ, _STAGE, _STEPS = range(5)
+_CANCEL_SIGNAL = getattr(signal, "SIGUSR1", None)
+
+
+def _exit_with_parent() -> None:
+    """End this worker as soon as its parent is gone, even in the middle of a compute: a
+    server that is killed (SIGKILL, the OOM killer) cannot stop its workers, and a worker
+    only reads its pipe's EOF between requests (a trace can take seconds). The parent's
+    sentinel (a pipe only the parent holds open) becomes readable when it dies."""
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        if _CANCEL_SIGNAL is not None:  # the cancel signal interrupts the main thread
+            signal.pthread_sigmask(signal.SIG_BLOCK, {_CANCEL_SIGNAL})
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="qh-sandbox-parent-watch").start()
+
+
+def _serve_requests(conn: Connection, shared: Any) -> None:
+    """A worker process: answer ``(number, FieldRequest)``s on ``conn`` until it closes
+    (or the parent dies) with ``(number, FieldFrame | error text | _Abandoned)``.
 
     A request that fails is answered with the error's text (the worker lives on)."""
     # Ctrl-C reaches the whole process group: the server shuts the workers down itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent()
+    armed = [0]  # the number of the request being computed (0: none)
+
+    def on_cancel(_signum: int, _frame: object) -> None:
+        seq = armed[0]
+        if seq and shared[_CANCELLED] >= seq:
+            armed[0] = 0  # once: a second signal for it changes nothing
+            raise _Abandon(STAGES[shared[_STAGE]])
+
+    if _CANCEL_SIGNAL is not None:
+        signal.signal(_CANCEL_SIGNAL, on_cancel)
+        shared[_READY] = 1
     from app.sandbox.allocator import keep_freed_memory
     from qhcore.scene import resolve_scene
 
@@ -274,34 +426,82 @@ def _serve_requests(conn: Connection) -> None:
     compute_frame(FieldRequest(resolve_scene("fig4_holonomic_go_round"), 400, "phi", 1.0, 4))
     while True:
         try:
-            req = conn.recv()
+            seq, req = conn.recv()
         except (EOFError, OSError):
             return
+
+        def check(stage: str, seq: int = seq) -> None:
+            if stage == TRACE_STEP:
+                shared[_STEPS] += 1
+            else:
+                shared[_STAGE] = STAGES.index(stage)
+            if shared[_CANCELLED] >= seq:
+                raise _Abandon(STAGES[shared[_STAGE]])
+
+        reply: FieldFrame | str | _Abandoned
         try:
-            reply: FieldFrame | str = compute_frame(req)
+            try:
+                shared[_STAGE], shared[_STEPS], shared[_SEQ] = 0, 0, seq
+                armed[0] = seq
+                check("queued")
+                reply = compute_frame(req, check)
+            finally:
+                armed[0] = 0  # (a signal from here on is ignored)
+        except _Abandon:
+            reply = _Abandoned(STAGES[shared[_STAGE]], int(shared[_STEPS]))
         except Exception as exc:  # a scene the core cannot draw: say so, stay alive
             reply = f"{type(exc).__name__}: {exc}"
+        shared[_SEQ] = 0
         try:
-            conn.send(reply)
+            conn.send((seq, reply))
         except (BrokenPipeError, OSError):
             return
 
 
 class _Worker:
-    """One worker process and the pipe to it (only its end is open in the child, so a
-    worker that dies mid-reply reads as EOF here instead of a hang)."""
+    """One worker process, the pipe to it (only its end is open in the child, so a worker
+    that dies mid-reply reads as EOF here instead of a hang) and the words they share."""
 
     def __init__(self, ctx: SpawnContext) -> None:
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_serve_requests, args=(child,), daemon=True,
-                                   name="qh-sandbox-compute")
+        self.shared = ctx.RawArray(ctypes.c_int64, 5)
+        self.seq = 0
+        self.process = ctx.Process(target=_serve_requests, args=(child, self.shared),
+                                   daemon=True, name="qh-sandbox-compute")
         self.process.start()
         child.close()
 
-    def call(self, req: FieldRequest) -> FieldFrame | str:
-        self.conn.send(req)
-        reply: FieldFrame | str = self.conn.recv()
-        return reply
+    def call(self, req: FieldRequest, ticket: Ticket | None = None
+             ) -> FieldFrame | str | _Abandoned:
+        self.seq += 1
+        seq = self.seq
+        if ticket is not None and not ticket._bind(self, seq):
+            return _Abandoned("queued", 0)  # cancelled before it was sent
+        try:
+            self.conn.send((seq, req))
+            while True:
+                got, reply = self.conn.recv()
+                if got == seq:
+                    return reply
+        finally:
+            if ticket is not None:
+                ticket._unbind()
+
+    def cancel(self, seq: int) -> None:
+        """Abandon request ``seq`` if the worker is still on it (never blocks)."""
+        if self.shared[_CANCELLED] < seq:
+            self.shared[_CANCELLED] = seq
+        pid = self.process.pid
+        # a worker that is not (or no longer) on ``seq`` ignores the signal (see Ticket);
+        # one that has not installed its handler yet would die of it
+        if _CANCEL_SIGNAL is not None and self.shared[_READY] and pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, _CANCEL_SIGNAL)
+
+    def progress(self) -> tuple[int, str, int]:
+        """(request number or 0, its stage, trace steps done): for tests and benchmarks."""
+        return (int(self.shared[_SEQ]), STAGES[self.shared[_STAGE]],
+                int(self.shared[_STEPS]))
 
     def stop(self) -> None:
         if self.process.is_alive():
@@ -343,6 +543,10 @@ class ComputePool:
     _started: bool = field(default=False, init=False)
     restarts: int = field(default=0, init=False)
     """How many dead workers were replaced."""
+    superseded: Counter[str] = field(default_factory=Counter, init=False)
+    """Requests abandoned for a newer edit, by the stage they had reached."""
+    superseded_steps: list[int] = field(default_factory=list, init=False)
+    """Trace steps each of the last abandoned requests had done."""
 
     def __post_init__(self) -> None:
         if self.workers is None:
@@ -437,34 +641,54 @@ class ComputePool:
         if worker is not None:
             self._give_back(worker)
 
-    def compute(self, req: FieldRequest, tab: int = 0,
-                worker: _Worker | None = None) -> FieldFrame:
+    def compute(self, req: FieldRequest, tab: int = 0, worker: _Worker | None = None,
+                ticket: Ticket | None = None) -> FieldFrame:
         """The frame for ``req``, computed by ``worker`` (reserved) or the next idle one;
         blocks the calling (loop) thread and gives the worker back whatever happens. A
         worker that dies on the way is replaced and the request sent again; a scene the
-        core cannot draw raises RuntimeError with the worker's message."""
+        core cannot draw raises RuntimeError with the worker's message. When ``ticket``
+        is cancelled meanwhile the compute stops where it is and :class:`Superseded`
+        is raised (the worker is free at once)."""
         with self._cond:
             self._last_request[tab] = time.monotonic()
         if self.n_workers == 0:
-            return compute_frame(req)
+            try:
+                return compute_frame(req, None if ticket is None else ticket.check)
+            except _Abandon as stop:
+                self._superseded(str(stop.args[0]) if stop.args else "queued", 0)
+                raise Superseded(str(stop.args[0]) if stop.args else "queued") from None
         self.start()
         if worker is None:
             worker = self._take()
         try:
             for _ in range(3):
                 try:
-                    reply = worker.call(req)
+                    reply = worker.call(req, ticket)
                 except (EOFError, OSError):
                     if self._closed:
                         raise PoolClosed("the compute pool is closed") from None
                     worker = self._replace(worker)
                     continue
+                if isinstance(reply, _Abandoned):
+                    self._superseded(reply.stage, reply.steps)
+                    raise Superseded(reply.stage, reply.steps)
                 if isinstance(reply, str):
                     raise RuntimeError(f"the field could not be computed: {reply}")
                 return reply
             raise RuntimeError("the compute workers keep dying")
         finally:
             self._give_back(worker)
+
+    def _superseded(self, stage: str, steps: int) -> None:
+        with self._cond:
+            self.superseded[stage] += 1
+            self.superseded_steps.append(steps)
+            del self.superseded_steps[:-100]
+
+    def progress(self) -> list[tuple[int, str, int]]:
+        """Each worker's (request number or 0, stage, trace steps): tests and benchmarks."""
+        with self._cond:
+            return [w.progress() for w in self._all]
 
     def forget(self, tab: int) -> None:
         """A tab is gone: it no longer counts as busy."""

@@ -259,6 +259,8 @@ class ObjectNodes:
     key: tuple[object, ...] | None = None
     handles: dict[str, viser.SceneNodeHandle] = field(default_factory=dict)
     frame: viser.FrameHandle | None = None
+    positions: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    """Where each node was last put (nobody else moves them)."""
 
 
 def _object_positions(scene: Scene, hm: HeightMap) -> dict[str, tuple[float, float, float]]:
@@ -306,8 +308,10 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, hm: Heig
     pos = _object_positions(scene, hm)
     key = _objects_key(scene, style, target)
     if key == nodes.key and all(name in nodes.handles for name in pos):
-        for name, p in pos.items():  # only positions changed: move the nodes
-            nodes.handles[name].position = p
+        for name, p in pos.items():  # only positions changed: move the nodes that moved
+            if nodes.positions.get(name) != p:  # (viser's own check costs 20x more)
+                nodes.handles[name].position = p
+        nodes.positions = pos
         return
     nodes.key = key
     _drop(nodes.frame)  # a removed obstacle, or the human of the previous scene
@@ -367,6 +371,7 @@ def draw_objects(api: viser.SceneApi, nodes: ObjectNodes, scene: Scene, hm: Heig
             color=SELECTED_RGB if target == "robot" else (120, 120, 255), opacity=0.7)
         pickable(h["/objects/robot_start"], "robot")
     nodes.handles = h
+    nodes.positions = pos
 
 
 @dataclass

@@ -20,6 +20,8 @@ from app.sandbox.interaction import move_target, target_position
 from app.sandbox.safe_text import plain_text, untrusted_markdown
 from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
+    MAX_OBSTACLES,
+    STATIC_SCENES_DIR,
     LessonStep,
     Scene,
     SceneError,
@@ -33,6 +35,8 @@ MAX_UPLOAD_BYTES = 1 << 20
 """Largest scene file an upload may carry (1 MiB); larger ones are refused unread."""
 UPLOAD_PART_BYTES = 512 * 1024
 """viser's client sends a file in parts of this size."""
+UPLOAD_TIMEOUT_S = 60.0
+"""An upload not finished this long after it started is dropped (1 MiB in 60 s: 17 kB/s)."""
 UPLOAD_PREFIX = "upload: "
 """The scene dropdown's entry for an uploaded scene (choosing a static one again works)."""
 SurfaceLabel = {"Phi (potential)": "phi", "log10 speed |v|": "log_speed",
@@ -132,15 +136,32 @@ def scene_options() -> dict[str, Path]:
     return {p.stem: p for p in scenes_in_lesson_order()}
 
 
+_TITLES: dict[tuple[tuple[str, int, int], ...], dict[str, str]] = {}
+
+
 def scene_titles() -> dict[str, str]:
-    """Dropdown entry (the scene's title) -> static scene stem, in lesson order."""
+    """Dropdown entry (the scene's title) -> static scene stem, in lesson order.
+
+    Read again only when a file in ``static_scenes/`` changes: the loop syncs the panel
+    after every edit, and parsing every shipped scene each time was a fifth of the server's
+    time while one tab sent a flood of slider moves."""
+    try:
+        key = tuple(sorted((p.name, st.st_mtime_ns, st.st_size)
+                           for p in STATIC_SCENES_DIR.iterdir() for st in (p.stat(),)))
+    except OSError:
+        key = ()
+    cached = _TITLES.get(key)
+    if cached is not None:
+        return dict(cached)
     out: dict[str, str] = {}
     for stem, path in scene_options().items():
         try:
             out[load_scene(path).name] = stem
         except SceneError:
             out[stem] = stem
-    return out
+    _TITLES.clear()
+    _TITLES[key] = out
+    return dict(out)
 
 
 def _empty_plot(gui: viser.GuiApi, title: str, label: str, colour: str) -> viser.GuiUplotHandle:
@@ -282,34 +303,67 @@ def load_upload(name: str, content: bytes) -> Scene:
 
 def limit_uploads(gui: viser.GuiApi, upload: viser.GuiUploadButtonHandle,
                   state: SandboxState) -> None:
-    """Refuse an upload over :data:`MAX_UPLOAD_BYTES` as soon as it announces itself.
+    """Refuse an upload over :data:`MAX_UPLOAD_BYTES` as soon as it announces itself, and
+    hold at most one unfinished upload per tab, for at most :data:`UPLOAD_TIMEOUT_S`.
 
     viser buffers every part of an upload in memory until the last one arrives; a 50 MB
     file would sit there (and then be parsed). This handler runs right after viser's own
     for the announcement: it drops the transfer from viser's buffer (later parts of an
     unknown transfer are discarded as they arrive), tells the client the transfer is over
     (so its progress bar closes) and says why in the panel. The scene is kept.
+
+    viser keeps an unfinished transfer until its tab disconnects, however many a tab
+    starts and whatever size its parts are: one tab starting transfers it never finished
+    held 367 MiB. So a tab's new upload replaces its unfinished one (a page sends one file
+    at a time), a transfer whose parts come to more than it announced is dropped, and one
+    not finished within :data:`UPLOAD_TIMEOUT_S` is dropped too.
     """
+    import asyncio
+
     from viser import _messages
 
     uuid = upload._impl.uuid
     max_parts = -(-MAX_UPLOAD_BYTES // UPLOAD_PART_BYTES)
+    uploads = gui._current_file_upload_states
+    timers: dict[str, asyncio.TimerHandle] = {}
 
-    def on_start(_client_id: int, msg: _messages.FileTransferStartUpload) -> None:
+    def drop(transfer: str, total: int, why: str) -> None:
+        timer = timers.pop(transfer, None)
+        if timer is not None:
+            timer.cancel()
+        if uploads.pop(transfer, None) is None:
+            return
+        gui._websock_interface.queue_message(_messages.FileTransferPartAck(
+            source_component_uuid=uuid, transfer_uuid=transfer,
+            transferred_bytes=max(total, 0), total_bytes=max(total, 0)))
+        state.set_message(f"Upload rejected: {why}; the current scene is kept.")
+
+    def on_start(client_id: int, msg: _messages.FileTransferStartUpload) -> None:
         if msg.source_component_uuid != uuid:
             return
-        if 0 <= msg.size_bytes <= MAX_UPLOAD_BYTES and 0 <= msg.part_count <= max_parts:
-            return
-        gui._current_file_upload_states.pop(msg.transfer_uuid, None)
-        gui._websock_interface.queue_message(_messages.FileTransferPartAck(
-            source_component_uuid=uuid, transfer_uuid=msg.transfer_uuid,
-            transferred_bytes=max(msg.size_bytes, 0), total_bytes=max(msg.size_bytes, 0)))
         name = Path(msg.filename).name or "upload"
-        state.set_message(f"Upload rejected: {name}: {msg.size_bytes / 1e6:.1f} MB is over "
-                          f"the {MAX_UPLOAD_BYTES / 1e6:.1f} MB limit for scene files; the "
-                          "current scene is kept.")
+        if not (0 <= msg.size_bytes <= MAX_UPLOAD_BYTES and 0 <= msg.part_count <= max_parts):
+            drop(msg.transfer_uuid, msg.size_bytes,
+                 f"{name}: {msg.size_bytes / 1e6:.1f} MB is over the "
+                 f"{MAX_UPLOAD_BYTES / 1e6:.1f} MB limit for scene files")
+            return
+        for transfer, st in list(uploads.items()):  # this tab's earlier, unfinished one
+            if transfer != msg.transfer_uuid and st.get("client_id") == client_id:
+                uploads.pop(transfer, None)
+        for transfer in [k for k in timers if k not in uploads]:  # finished or replaced
+            timers.pop(transfer).cancel()
+        timers[msg.transfer_uuid] = asyncio.get_running_loop().call_later(  # (handlers run
+            UPLOAD_TIMEOUT_S, drop, msg.transfer_uuid, msg.size_bytes,  # on the event loop)
+            f"{name} was not finished within {UPLOAD_TIMEOUT_S:.0f} s")
+
+    def on_part(_client_id: int, msg: _messages.FileTransferPart) -> None:
+        st = uploads.get(msg.transfer_uuid)
+        if st is not None and st["transferred_bytes"] > st["total_bytes"]:
+            drop(msg.transfer_uuid, st["total_bytes"],
+                 f"{Path(st['filename']).name or 'upload'}: more bytes than it announced")
 
     gui._websock_interface.register_handler(_messages.FileTransferStartUpload, on_start)
+    gui._websock_interface.register_handler(_messages.FileTransferPart, on_part)
 
 
 # -- scene edits (pure: Scene -> Scene; the state applies them and reports SceneError) -------
@@ -432,6 +486,8 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
     @h.ob_add.on_click
     def _(_: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
         def add(s: Scene) -> Scene:
+            if len(s.obstacles) >= MAX_OBSTACLES:  # said before validating 201 obstacles
+                raise SceneError(f"obstacles: at most {MAX_OBSTACLES} are allowed")
             (x0, y0), (x1, y1) = s.bounds
             # a free spot near the centre of the view, right of the middle
             pos = (x0 + 0.7 * (x1 - x0), y0 + 0.5 * (y1 - y0))

@@ -4,7 +4,10 @@ Single-slot, latest-wins (like nerfview's render request): callbacks overwrite t
 and mark layers dirty; each pass of the loop takes one snapshot, so a burst of drag events
 costs one recompute. The field frame comes from the compute pool (a worker process)
 before drawing starts; everything is then sent inside ``atomic()`` so the browser swaps
-surface, streamlines and markers together. While the simulation plays, or tracer
+surface, streamlines and markers together. Latest wins across the compute as well: an
+edit that arrives while a frame is computed abandons it there (its worker is free at
+once) and the pass draws nothing of the stale snapshot; at most :data:`MAX_ABANDONED` in
+a row, so that a stream of edits still shows frames. While the simulation plays, or tracer
 particles flow, the loop also wakes at about 30 Hz.
 """
 
@@ -31,6 +34,8 @@ from app.sandbox.compute import (
     FieldRequest,
     HumanNow,
     PoolClosed,
+    Superseded,
+    Ticket,
     Worker,
 )
 from app.sandbox.gui import (
@@ -48,7 +53,7 @@ from app.sandbox.interaction import Gizmos, build_gizmos, place_gizmos
 from app.sandbox.labels import CameraView, declutter, font_scale, label_box
 from app.sandbox.safe_text import plain_text
 from app.sandbox.simulation import Pose, SimRunner
-from app.sandbox.state import SandboxState, Snapshot
+from app.sandbox.state import Layer, SandboxState, Snapshot
 from app.sandbox.surface import HeightMap, local_surface
 from app.sandbox.trace import (
     MAX_TRACE_OBSTACLES,
@@ -78,6 +83,16 @@ DRAG_VERTICES = 14400
 PROBE_HINT = "_Click the surface to probe Phi and v there._"
 RESET_DELAY_S = 0.15
 """Reset View's target follows a camera move this much later (a send window of its own)."""
+MAX_ABANDONED = 3
+"""At most this many field frames in a row are abandoned for newer edits; the next one is
+drawn even when an edit arrives while it is computed."""
+SETTLE_S = 0.05
+"""After a frame is abandoned, the next starts once the scene has not changed for this
+long (a page sends a control's moves at most every 50 ms) ..."""
+MAX_SETTLE_S = 0.25
+"""... or after this long at most. Under a flood of edits a tab then starts about four
+frames a second and draws one of them every second or so, instead of keeping a worker
+busy with frames nobody sees."""
 ERROR_RETRY_S = (0.2, 2.0)
 """A failing pass is retried after 0.2 s, doubling to 2 s while the same error repeats."""
 
@@ -140,6 +155,10 @@ class LoopStats:
     """The trace's events drawn: (kind, k_t)."""
     trace_ms: float = 0.0
     """What the last computed trace cost (0 when it came from a worker's cache)."""
+    abandoned: int = 0
+    """Field frames abandoned (or not drawn) because a newer edit made them stale."""
+    drawn_version: int = -1
+    """The scene version of the last field frame drawn."""
 
 
 class SandboxLoop(threading.Thread):
@@ -182,6 +201,8 @@ class SandboxLoop(threading.Thread):
         self._reset_due = 0.0
         self._reserved: Worker | None = None
         """The worker reserved for this pass's field frame (see :meth:`pass_once`)."""
+        self._abandoned = 0
+        """Frames abandoned in a row for a newer edit (see :meth:`_may_abandon`)."""
         self.updated = threading.Event()
         """Set after every pass that drew the field (tests wait on it)."""
 
@@ -244,11 +265,24 @@ class SandboxLoop(threading.Thread):
         if self.state.closed:
             return
         if frame is not None and self.state.scene_version != snap.scene_version and \
-                self.result is not None:
-            # the scene changed while the frame was computed: never draw the last scene's
-            # streamlines over the new one; the next pass computes the new frame
-            self.state.mark("field")
+                self._may_abandon():
+            # the scene changed while the frame was computed (too late to abandon it):
+            # never draw the last scene's streamlines over the new one
+            self._abandoned += 1
+            self.stats.abandoned += 1
             frame = None
+        if need and frame is None:
+            # abandoned for a newer edit: draw nothing of this stale snapshot (a flood of
+            # edits would have the panel and the objects redrawn for each); the next pass
+            # computes and draws the newest, with all this one had to draw
+            again: set[Layer] = {*snap.dirty, "field"}
+            if sim_changed:
+                again.add("robot")
+            self.state.requeue(again, snap.camera_request)
+            # edits faster than a page sends them (a flood, a thousand clicks) would keep
+            # a worker starting frames for nothing: wait for them to pause first
+            self.state.settle(SETTLE_S, MAX_SETTLE_S)
+            return
         with self.target.atomic():
             if frame is not None:
                 self._draw_field(snap, frame)
@@ -303,7 +337,7 @@ class SandboxLoop(threading.Thread):
 
     # -- layers ----------------------------------------------------------------------------
 
-    def _compute(self, snap: Snapshot) -> FieldFrame:
+    def _compute(self, snap: Snapshot) -> FieldFrame | None:
         """The field frame for a snapshot; while dragging at the drag resolution, lowered
         further when many tabs share the workers (see :meth:`ComputePool.budget`). The
         robot's view computes its critical points once the drag ends (they cost tens of
@@ -333,7 +367,24 @@ class SandboxLoop(threading.Thread):
         self._field_human = req.human
         self._field_time = time.monotonic()
         worker, self._reserved = self._reserved, None  # the pool gives it back
-        return self.pool.compute(req, self.tab, worker)
+        ticket = Ticket()
+        if self._may_abandon():
+            # a newer edit abandons this compute where it is (see the drop in _pass)
+            self.state.watch_compute(snap.scene_version, ticket.cancel)
+        try:
+            return self.pool.compute(req, self.tab, worker, ticket)
+        except Superseded:
+            self._abandoned += 1
+            self.stats.abandoned += 1
+            return None
+        finally:
+            self.state.unwatch_compute()
+
+    def _may_abandon(self) -> bool:
+        """A frame made stale by a newer edit is not drawn, unless nothing is drawn yet or
+        the last :data:`MAX_ABANDONED` frames in a row were abandoned: a stream of edits
+        (a slider held moving, the other tabs of a shared sandbox) still shows frames."""
+        return self.result is not None and self._abandoned < MAX_ABANDONED
 
     def _human_walked(self, snap: Snapshot) -> bool:
         """The human's term is part of the field shown: redraw the field while it walks
@@ -352,6 +403,8 @@ class SandboxLoop(threading.Thread):
     def _draw_field(self, snap: Snapshot, res: FieldFrame) -> None:
         v = snap.view
         self.result = res
+        self._abandoned = 0
+        self.stats.drawn_version = snap.scene_version
         t0 = time.perf_counter()
         api = self.target.scene
         inspecting = snap.inspect_index is not None

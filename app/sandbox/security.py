@@ -16,7 +16,13 @@ any Host header, and answers a client's ``ShareUrlRequest`` by opening its share
   Incoming websocket messages are capped at :data:`MAX_INCOMING_MESSAGE_BYTES` (the
   browser sends uploads in 512 KiB parts), so one message cannot take 50 MB, and each
   connection is read at most :data:`MESSAGES_PER_S` messages a second after a burst, so
-  a client flooding the server slows itself, not the other tabs.
+  a client flooding the server slows itself, not the other tabs. One client address may
+  hold at most :data:`MAX_CONNECTIONS_PER_ADDRESS` websockets at once
+  (:class:`ConnectionLimit`; every tab is a sandbox with its panel, loop and frames, so a
+  script opening hundreds took the server from 400 to 955 MiB); more are refused with a
+  403 that says why, before viser sees them. New ones open at
+  :data:`NEW_CONNECTIONS_PER_S` after a burst (the others wait in their handshake), so a
+  storm of tabs opening at once does not stall the tabs already there.
 * :func:`disable_share_tunnel` removes viser's share handlers and replaces
   ``request_share_url``: no client message, button or option opens an outbound
   connection.
@@ -30,9 +36,11 @@ The same hook serves the sandbox's own version of the page (:mod:`app.sandbox.pa
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import http
 import ipaddress
 import logging
+import os
 import socket
 import threading
 import time
@@ -49,10 +57,14 @@ from websockets.http11 import Request, Response
 from app.sandbox.page import page_handler
 
 __all__ = [
+    "MAX_CONNECTIONS_PER_ADDRESS",
     "MAX_INCOMING_MESSAGE_BYTES",
     "AccessPolicy",
+    "ConnectionLimit",
     "disable_share_tunnel",
+    "forget_listening",
     "guarded_websockets",
+    "keep_listening_private",
     "parse_allowed",
 ]
 
@@ -134,6 +146,140 @@ def _local_names() -> frozenset[str]:
     return frozenset(names)
 
 
+MAX_CONNECTIONS_PER_ADDRESS = 64
+"""Websocket connections (tabs) one client address may hold at once (``serve
+--max-connections-per-address``). A class behind one NAT address, 30 students with two
+tabs each, or a teacher with many tabs stays under it. Behind a reverse proxy every tab
+comes from the proxy's address: raise it there."""
+
+
+def _client_ip(connection: ServerConnection) -> str:
+    """The peer's IP address (an IPv4-mapped IPv6 address as IPv4), or "?" if unknown."""
+    try:
+        text = str(connection.remote_address[0])
+    except (TypeError, IndexError, OSError):
+        return "?"
+    ip = _ip(text)
+    mapped = getattr(ip, "ipv4_mapped", None)
+    return str(mapped if mapped is not None else ip if ip is not None else text)
+
+
+class _Bucket:
+    """A token bucket: :meth:`delay` says how long to wait before the next item."""
+
+    def __init__(self, rate: float, burst: int) -> None:
+        self.rate, self.burst = rate, float(burst)
+        self.tokens, self.last = float(burst), time.monotonic()
+
+    def _refill(self) -> None:
+        now = time.monotonic()
+        self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
+        self.last = now
+
+    def wait(self) -> float:
+        """How long the next item would wait (nothing is taken)."""
+        self._refill()
+        return 0.0 if self.tokens >= 1.0 else (1.0 - self.tokens) / self.rate
+
+    def delay(self) -> float:
+        """How long the next item waits; it is taken."""
+        wait = self.wait()
+        self.tokens -= 1.0
+        return wait
+
+    def full(self) -> bool:
+        self._refill()
+        return self.tokens >= self.burst
+
+
+NEW_CONNECTIONS_PER_S = 6.0
+"""New websockets one address may open per second after a burst of
+:data:`NEW_CONNECTION_BURST`; more wait their turn in the handshake (they are not refused).
+Each new tab costs the server about 50 ms of its interpreter (its panel, its first frame):
+62 opened at once halved another tab's frame rate for seconds. A class arriving together
+or every tab reconnecting after a restart is spread out instead."""
+NEW_CONNECTION_BURST = 16
+MAX_HANDSHAKE_WAIT_S = 8.0
+"""A new connection that would wait longer is refused (websockets gives a handshake 10 s)."""
+
+
+class ConnectionLimit:
+    """How many websockets each client address holds; at most ``per_address`` at once,
+    opened at :data:`NEW_CONNECTIONS_PER_S` after a burst.
+
+    A connection counts from its handshake (waiting for its turn included) until its
+    socket is closed, whoever closes it; a refused one never counts (websockets answers it
+    and closes it: viser never sees it, so no sandbox, no loop, no buffers are made for it).
+    """
+
+    def __init__(self, per_address: int = MAX_CONNECTIONS_PER_ADDRESS) -> None:
+        if per_address < 1:
+            raise ValueError(f"--max-connections-per-address: must be at least 1, got "
+                             f"{per_address}")
+        self.per_address = per_address
+        self.refused = 0
+        """Connections refused so far."""
+        self.paced = 0
+        """Connections that waited for their turn."""
+        self._open: dict[str, int] = {}
+        self._new: dict[str, _Bucket] = {}
+        self._lock = threading.Lock()
+        self._waiters: set[asyncio.Task[None]] = set()
+
+    def pace(self, address: str) -> float | None:
+        """Seconds a new connection from ``address`` waits before its handshake goes on
+        (0: at once), or None when it would wait too long (refuse it)."""
+        with self._lock:
+            for other in [a for a, b in self._new.items() if a not in self._open and b.full()]:
+                del self._new[other]  # (forget idle addresses)
+            bucket = self._new.setdefault(
+                address, _Bucket(NEW_CONNECTIONS_PER_S, NEW_CONNECTION_BURST))
+            if bucket.wait() > MAX_HANDSHAKE_WAIT_S:
+                self.refused += 1
+                return None
+            wait = bucket.delay()
+            self.paced += wait > 0.0
+            return wait
+
+    def open_from(self, address: str) -> int:
+        with self._lock:
+            return self._open.get(address, 0)
+
+    def total(self) -> int:
+        with self._lock:
+            return sum(self._open.values())
+
+    def acquire(self, address: str) -> bool:
+        with self._lock:
+            n = self._open.get(address, 0)
+            if n >= self.per_address:
+                self.refused += 1
+                return False
+            self._open[address] = n + 1
+            return True
+
+    def release(self, address: str) -> None:
+        with self._lock:
+            n = self._open.get(address, 0) - 1
+            if n > 0:
+                self._open[address] = n
+            else:
+                self._open.pop(address, None)
+
+    def hold(self, connection: ServerConnection, address: str) -> None:
+        """Count ``connection`` (acquired) until its socket closes (called on the server's
+        event loop, from the handshake)."""
+        async def release_when_closed() -> None:
+            try:
+                await connection.wait_closed()
+            finally:
+                self.release(address)
+
+        task = asyncio.get_running_loop().create_task(release_when_closed())
+        self._waiters.add(task)  # (the loop keeps only a weak reference to a task)
+        task.add_done_callback(self._waiters.discard)
+
+
 @dataclass(frozen=True)
 class AccessPolicy:
     """Which Host headers and websocket Origins the server accepts (see the module doc)."""
@@ -146,11 +292,15 @@ class AccessPolicy:
     """``localhost`` and this machine's names."""
     refusals: list[str] = field(default_factory=list, compare=False)
     """The last refusal reasons (a short log for tests and the console)."""
+    connections: ConnectionLimit = field(default_factory=ConnectionLimit, compare=False)
+    """Websockets per client address (see :data:`MAX_CONNECTIONS_PER_ADDRESS`)."""
 
     @classmethod
-    def from_allow_origin(cls, entries: tuple[str, ...] = ()) -> AccessPolicy:
+    def from_allow_origin(cls, entries: tuple[str, ...] = (),
+                          per_address: int = MAX_CONNECTIONS_PER_ADDRESS) -> AccessPolicy:
         origins, hosts = parse_allowed(entries)
-        return cls(allowed_origins=origins, allowed_hosts=hosts)
+        return cls(allowed_origins=origins, allowed_hosts=hosts,
+                   connections=ConnectionLimit(per_address))
 
     def _host_ok(self, host: str, local_ip: str | None) -> bool:
         if host in self.allowed_hosts or host in self.local_names or host.endswith(".localhost"):
@@ -204,17 +354,39 @@ class AccessPolicy:
     def wrap(self, inner: Callable[..., Any] | None) -> Callable[..., Any]:
         """A websockets ``process_request`` that applies the policy, then calls ``inner``."""
 
+        def refuse(connection: ServerConnection, reason: str) -> Response:
+            self.refusals.append(reason)
+            del self.refusals[:-20]
+            log.warning("qh-sandbox: refused a request: %s", reason)
+            return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {reason}\n")
+
         def process_request(connection: ServerConnection, request: Request) -> Response | None:
             reason = self.refusal(request.headers, connection.local_address)
             if reason is not None:
-                self.refusals.append(reason)
-                del self.refusals[:-20]
-                log.warning("qh-sandbox: refused a request: %s", reason)
-                return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {reason}\n")
-            if (request.headers.get("Upgrade") or "").lower() == "websocket":
-                connection.protocol.max_message_size = MAX_INCOMING_MESSAGE_BYTES
-                connection.recv = _throttled(connection.recv)  # type: ignore[method-assign]
-            return None if inner is None else inner(connection, request)
+                return refuse(connection, reason)
+            if (request.headers.get("Upgrade") or "").lower() != "websocket":
+                return None if inner is None else inner(connection, request)
+            ip = _client_ip(connection)
+            limit = self.connections
+            if not limit.acquire(ip):
+                return refuse(connection, f"too many connections from {ip} (at most "
+                              f"{limit.per_address} at once; close some tabs, or start "
+                              "the server with --max-connections-per-address)")
+            limit.hold(connection, ip)
+            wait = limit.pace(ip)
+            if wait is None:
+                return refuse(connection, f"too many new connections from {ip} at once "
+                              f"(they open at {NEW_CONNECTIONS_PER_S:g} a second); try again")
+            connection.protocol.max_message_size = MAX_INCOMING_MESSAGE_BYTES
+            connection.recv = _throttled(connection)  # type: ignore[method-assign]
+            if wait == 0.0:
+                return None if inner is None else inner(connection, request)
+
+            async def in_turn() -> Response | None:  # a connection waits in its handshake
+                await asyncio.sleep(wait)
+                return None if inner is None else inner(connection, request)
+
+            return in_turn()  # type: ignore[return-value]
 
         return process_request
 
@@ -224,26 +396,47 @@ MESSAGES_PER_S = 300.0
 and slider moves at well under 150/s); a faster client is read more slowly."""
 MESSAGE_BURST = 600
 """Messages a client may send at once before the rate applies."""
+EDITS_PER_S = 50.0
+"""Sustained rate of panel events (slider moves, clicks, choices: ``GuiUpdateMessage``) a
+client may send. Each one is work for the server (a scene edit is validated, the panel
+synced, the frame redone) where a camera report is not; a page sends a control's moves at
+most every 50 ms and people click far slower. A thousand clicks at once took a fifth of
+the server's interpreter while the other tabs dragged."""
+EDIT_BURST = 100
+"""Panel events a client may send at once before :data:`EDITS_PER_S` applies."""
+_EDIT_TAG = b"GuiUpdateMessage"
 
 
-def _throttled(recv: Callable[..., Any]) -> Callable[..., Any]:
-    """A connection's ``recv`` behind a token bucket: beyond :data:`MESSAGES_PER_S` the
-    server waits before reading that connection's next message, so a flooding client is
-    slowed by TCP back-pressure while every other connection is read as usual."""
-    tokens = float(MESSAGE_BURST)
-    last = time.monotonic()
+def _throttled(connection: ServerConnection) -> Callable[..., Any]:
+    """A connection's ``recv`` behind token buckets: beyond :data:`MESSAGES_PER_S` (or
+    :data:`EDITS_PER_S` panel events) the server waits before reading that connection's
+    next message, so a flooding client is slowed by TCP back-pressure, its own messages
+    in order, while every other connection is read as usual (no thread is held). The wait
+    ends early when the connection closes (a stopping server aborts them all)."""
+    recv = connection.recv
+    messages = _Bucket(MESSAGES_PER_S, MESSAGE_BURST)
+    edits = _Bucket(EDITS_PER_S, EDIT_BURST)
 
     async def recv_throttled(*args: Any, **kwargs: Any) -> Any:
-        nonlocal tokens, last
-        message = await recv(*args, **kwargs)
-        now = time.monotonic()
-        tokens = min(float(MESSAGE_BURST), tokens + (now - last) * MESSAGES_PER_S)
-        last = now
-        if tokens < 1.0:
-            await asyncio.sleep((1.0 - tokens) / MESSAGES_PER_S)
-            tokens, last = 1.0, time.monotonic()
-        tokens -= 1.0
-        return message
+        while True:
+            message = await recv(*args, **kwargs)
+            wait = messages.delay()
+            # the type comes first in a page's message (a map: "type", then the rest)
+            if isinstance(message, bytes | bytearray) and _EDIT_TAG in message[:48]:
+                wait = max(wait, edits.delay())
+            if wait <= 0.0:
+                return message
+            pause = asyncio.ensure_future(asyncio.sleep(wait))
+            closed = asyncio.ensure_future(connection.wait_closed())
+            try:
+                await asyncio.wait((pause, closed), return_when=asyncio.FIRST_COMPLETED)
+                gone = closed.done() and not pause.done()
+            finally:
+                pause.cancel()
+                closed.cancel()
+            if not gone:
+                return message
+            # closed meanwhile: what it sent is dropped (recv raises once it is read out)
 
     return recv_throttled
 
@@ -253,24 +446,68 @@ _SERVE_PATCH = threading.Lock()
 
 
 @contextmanager
-def guarded_websockets(policy: AccessPolicy) -> Iterator[None]:
+def guarded_websockets(policy: AccessPolicy) -> Iterator[list[Any]]:
     """While the context lasts, websockets servers are created with ``policy`` in front of
-    their ``process_request`` (viser creates its server inside its constructor)."""
+    their ``process_request`` (viser creates its server inside its constructor). Yields
+    the list of the servers created (``websockets.asyncio.server.serve`` objects)."""
     import websockets.asyncio.server as wss
 
     original = wss.serve
+    served: list[Any] = []
 
     def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
         # the policy first, then the sandbox's page (app.sandbox.page), then viser's
-        return original(*args, process_request=policy.wrap(page_handler(process_request)),
+        made = original(*args, process_request=policy.wrap(page_handler(process_request)),
                         **kwargs)
+        served.append(made)
+        return made
 
     with _SERVE_PATCH:
         wss.serve = serve  # type: ignore[misc,assignment]
         try:
-            yield
+            yield served
         finally:
             wss.serve = original  # type: ignore[misc]
+
+
+_LISTENING_FDS: set[int] = set()
+"""The file descriptors of this process's listening sockets (see :func:`keep_listening_private`)."""
+
+
+def _close_listening_in_child() -> None:
+    for fd in tuple(_LISTENING_FDS):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _LISTENING_FDS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_listening_in_child)
+
+
+def keep_listening_private(served: list[Any]) -> list[int]:
+    """No child process keeps the server's port: a child forked from the server without
+    exec (viser's share code forked its tunnel process that way) closes its copies of the
+    listening sockets at once, else it would hold the port after the server is gone (a
+    restart on that port then failed). Children that exec (the compute workers, anything
+    started by ``subprocess``) never get them: Python's sockets are not inheritable.
+    ``served``: what :func:`guarded_websockets` yielded; returns the descriptors, to give
+    to :func:`forget_listening` once the server is stopped (their numbers are reused)."""
+    fds: list[int] = []
+    for made in served:
+        try:
+            socks = made.server.sockets
+        except AttributeError:  # a port viser could not bind: no server was made
+            continue
+        for sock in socks:
+            os.set_inheritable(sock.fileno(), False)  # (asyncio's are already)
+            fds.append(sock.fileno())
+    _LISTENING_FDS.update(fds)
+    return fds
+
+
+def forget_listening(fds: list[int]) -> None:
+    _LISTENING_FDS.difference_update(fds)
 
 
 def disable_share_tunnel(server: viser.ViserServer) -> None:

@@ -8,7 +8,8 @@ of worker processes for the field layers.
 
 Safe by default (:mod:`app.sandbox.security`): it binds 127.0.0.1 unless told otherwise,
 refuses pages and websockets from other origins and Host names that are not this server,
-never opens viser's share tunnel, and caps uploads (:data:`app.sandbox.gui.MAX_UPLOAD_BYTES`).
+never opens viser's share tunnel, caps uploads (:data:`app.sandbox.gui.MAX_UPLOAD_BYTES`),
+messages per tab and tabs per client address.
 """
 
 from __future__ import annotations
@@ -28,7 +29,14 @@ from app.sandbox.camera import fly, overview_pose
 from app.sandbox.compute import ComputePool
 from app.sandbox.gui import GuiHandles, build_gui, connect, limit_uploads
 from app.sandbox.loop import DrawTarget, SandboxLoop
-from app.sandbox.security import AccessPolicy, disable_share_tunnel, guarded_websockets
+from app.sandbox.security import (
+    MAX_CONNECTIONS_PER_ADDRESS,
+    AccessPolicy,
+    disable_share_tunnel,
+    forget_listening,
+    guarded_websockets,
+    keep_listening_private,
+)
 from app.sandbox.state import SandboxState
 from qhcore.scene import Scene, SceneError, resolve_scene
 
@@ -75,7 +83,8 @@ class SandboxServer:
 
     def __init__(self, scene: str | Scene = "fig4_holonomic_go_round", host: str = "127.0.0.1",
                  port: int = 8080, shared: bool = False, verbose: bool = False,
-                 allow_origins: tuple[str, ...] = (), workers: int | None = None) -> None:
+                 allow_origins: tuple[str, ...] = (), workers: int | None = None,
+                 max_connections_per_address: int = MAX_CONNECTIONS_PER_ADDRESS) -> None:
         if isinstance(scene, Scene):
             self.scene, self.scene_key = scene, scene.name
         else:
@@ -87,16 +96,19 @@ class SandboxServer:
         if workers is not None and not 0 <= workers <= 64:
             raise ServeError(f"--workers: must be between 0 and 64, got {workers}")
         try:
-            self.policy = AccessPolicy.from_allow_origin(allow_origins)
+            self.policy = AccessPolicy.from_allow_origin(allow_origins,
+                                                         max_connections_per_address)
         except ValueError as err:
             raise ServeError(str(err)) from None
         _check_port(host, port)
         self.shared = shared
-        with guarded_websockets(self.policy):
+        with guarded_websockets(self.policy) as served:
             self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self._listening = keep_listening_private(served)
         disable_share_tunnel(self.server)
         if port != 0 and self.server.get_port() != port:
             self.server.stop()
+            forget_listening(self._listening)
             raise ServeError(f"cannot listen on {host}:{port}: port is busy")
         self.host = host
         self.port = self.server.get_port()
@@ -191,6 +203,7 @@ class SandboxServer:
         self.pool.close()  # loops waiting for a frame wake up and end
         self._drop_connections()
         self.server.stop()
+        forget_listening(self._listening)
 
     def _drop_connections(self) -> None:
         """Abort every client's connection at once. viser's own stop closes them politely
@@ -218,7 +231,8 @@ class SandboxServer:
 
 def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,
           shared: bool = False, allow_origins: tuple[str, ...] = (),
-          workers: int | None = None) -> int:
+          workers: int | None = None,
+          max_connections_per_address: int = MAX_CONNECTIONS_PER_ADDRESS) -> int:
     """Run the sandbox until Ctrl-C (SIGINT) or SIGTERM; either ends it within
     :data:`STOP_TIMEOUT_S`. A bad scene, option or busy port raises :class:`ServeError`."""
     keep_freed_memory()  # no page-fault storm on every update (see app/sandbox/allocator.py)
@@ -230,7 +244,8 @@ def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         sandbox = SandboxServer(scene, host, port, shared, allow_origins=allow_origins,
-                                workers=workers)
+                                workers=workers,
+                                max_connections_per_address=max_connections_per_address)
         mode = "one scene shared by every tab" if shared else "one sandbox per browser tab"
         print(f"qh-sandbox: serving {sandbox.scene_key!r} ({mode}) at {sandbox.url}",
               flush=True)

@@ -9,6 +9,7 @@ Latest wins: a drag that arrives before the loop picked up the previous one repl
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -124,6 +125,10 @@ class SandboxState:
     _dirty: set[Layer] = field(default_factory=lambda: set(ALL_LAYERS))
     _moves: dict[str, Callable[[Scene], Scene]] = field(default_factory=dict)
     """Each dragged target's latest move, applied when the loop takes its snapshot."""
+    _on_stale: Callable[[], None] | None = None
+    """Abandons the field compute in flight (see :meth:`watch_compute`)."""
+    _edited_at: float = 0.0
+    """When the scene last changed (monotonic s)."""
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _wake: threading.Condition = field(init=False)
 
@@ -206,13 +211,20 @@ class SandboxState:
             self._dirty.update(("objects", "gizmos"))  # a refused drag: snap the gizmo back
             return False
         self.scene = new
-        self.scene_version += 1
+        self._new_version_locked()
         self.message = ""  # the last refusal no longer holds
         self._dirty.update(("field", "objects", *layers))
         if gui:  # (during a drag the panel is synced when the mouse is released)
             self._dirty.add("gui")
         self._wake.notify()
         return True
+
+    def _new_version_locked(self) -> None:
+        self.scene_version += 1
+        self._edited_at = time.monotonic()
+        on_stale, self._on_stale = self._on_stale, None
+        if on_stale is not None:
+            on_stale()  # the frame in flight is of the last scene: abandon it
 
     def load_scene(self, scene: Scene, key: str = "", *, keep_lesson: bool = False) -> None:
         """Replace the whole scene (dropdown, upload or a lesson step): also the reset point
@@ -230,7 +242,7 @@ class SandboxState:
         self.scene = scene
         self.scene_key = key
         self.initial_scene = scene
-        self.scene_version += 1
+        self._new_version_locked()
         self.selected = 0 if scene.obstacles else None
         self.target = _default_target(scene, self.selected)
         self.inspect_index = None
@@ -412,6 +424,27 @@ class SandboxState:
             self.camera_request = None
             return snap
 
+    def settle(self, quiet_s: float, max_s: float) -> None:
+        """Wait until the scene has not changed for ``quiet_s`` seconds, ``max_s`` at most
+        (or the sandbox closes)."""
+        deadline = time.monotonic() + max_s
+        with self._wake:
+            while not self.closed:
+                now = time.monotonic()
+                left = min(self._edited_at + quiet_s, deadline) - now
+                if left <= 0:
+                    return
+                self._wake.wait(left)
+
+    def requeue(self, layers: set[Layer], camera_request: CameraRequest = None) -> None:
+        """A snapshot's work the loop did not do (its frame was abandoned): mark its layers
+        again, and its camera move unless a newer one came."""
+        with self._wake:
+            self._dirty.update(layers)
+            if self.camera_request is None:
+                self.camera_request = camera_request
+            self._wake.notify()
+
     def resolve_inspect(self, index: int | None) -> None:
         """The loop found the lesson's point to inspect (or none)."""
         with self._wake:
@@ -424,6 +457,22 @@ class SandboxState:
         with self._wake:
             self.closed = True
             self._wake.notify_all()
+
+    def watch_compute(self, version: int, on_stale: Callable[[], None]) -> None:
+        """Call ``on_stale`` once as soon as the scene is no longer version ``version`` (at
+        once if it is not now): the loop's compute for it is then pointless. It runs under
+        this state's lock, on whichever thread made the edit: it must not block. Drag moves
+        are applied when the loop takes its snapshot, so a drag never abandons a frame."""
+        with self._lock:
+            if self.scene_version != version:
+                self._on_stale = None
+                on_stale()
+            else:
+                self._on_stale = on_stale
+
+    def unwatch_compute(self) -> None:
+        with self._lock:
+            self._on_stale = None
 
     def field_dirty(self) -> bool:
         """True when the loop's next pass redraws the field (it then reserves a worker)."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,14 +62,16 @@ def trace_key(scene: Scene, human_xy: tuple[float, float] | None = None) -> Scen
 
 def frame_trace(key: Scene, spec: TraceSpec, k_t: float,
                 known: Sequence[tuple[tuple[float, float], str]] = (),
-                reuse: Trace | None = None) -> tuple[Trace, bool]:
+                reuse: Trace | None = None,
+                progress: Callable[[int, int], None] | None = None) -> tuple[Trace, bool]:
     """The trace for a frame: ``reuse`` (the last frame's, same key) when it passes through
     every critical point ``known`` at the scene's ``k_t`` (``(position, kind)``: the
-    points on screen), else a new one that does; and whether it was computed."""
+    points on screen), else a new one that does; and whether it was computed.
+    ``progress(k, steps)`` after each step (a stale frame's trace stops there)."""
     if reuse is not None and covers(reuse, k_t, known, key.extent):
         return reuse, False
     tr = trace_critical_points(key, "field.k_t", K_T_RANGE, spec.steps,
-                               search_every=spec.search_every,
+                               search_every=spec.search_every, progress=progress,
                                known=[(k_t, p, kind) for p, kind in known])
     return tr, True
 
