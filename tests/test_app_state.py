@@ -6,6 +6,7 @@ import itertools
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,6 +33,29 @@ def test_latest_wins() -> None:
     assert "field" in snap.dirty
     assert snap.scene.obstacles[1].position == (0.5, 0.0)
     assert not st.take().dirty  # one snapshot for the whole burst
+
+
+def test_an_edit_abandons_the_compute_in_flight_a_drag_does_not() -> None:
+    """The loop's compute for a snapshot is abandoned by the next scene edit (once), or
+    at once when one came before it started watching; drag moves wait for the next
+    snapshot, so a frame computed during a drag is always drawn."""
+    st = _state()
+    snap = st.take()
+    fired: list[str] = []
+    st.watch_compute(snap.scene_version, lambda: fired.append("stale"))
+    st.drag_edit("obstacle:1", lambda s: move_target(s, "obstacle:1", (0.3, 0.0)))
+    st.set_view(height_scale=2.0)  # a view change is not an edit of the scene
+    assert fired == []
+    st.edit_scene(_set_field("k_t", 0.7))
+    st.edit_scene(_set_field("k_t", 0.8))
+    assert fired == ["stale"]
+    st.unwatch_compute()
+    st.watch_compute(snap.scene_version, lambda: fired.append("late"))  # already stale
+    assert fired == ["stale", "late"]
+    snap = st.take()  # (applies the drag: a new version)
+    st.watch_compute(snap.scene_version, lambda: fired.append("load"))
+    st.load_scene(resolve_scene("rankine_oval"))
+    assert fired == ["stale", "late", "load"]
 
 
 def test_bad_edit_keeps_scene_and_says_why() -> None:
@@ -259,10 +283,10 @@ def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatc
 
     real = compute.compute_frame
 
-    def failing(req: compute.FieldRequest) -> compute.FieldFrame:
+    def failing(req: compute.FieldRequest, check: Any = None) -> compute.FieldFrame:
         if req.scene.name.startswith("cannot draw"):
             raise ValueError("step 3.6 is too long\nfor the grid")
-        return real(req)
+        return real(req, check)
 
     monkeypatch.setattr(compute, "compute_frame", failing)
     srv = SandboxServer(resolve_scene("fig4_holonomic_go_round"), port=0, shared=True,
