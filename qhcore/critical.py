@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
+from scipy.sparse.csgraph import connected_components
 
 from qhcore.field import (
     CompiledField,
@@ -203,22 +204,39 @@ def _holo(field: CompiledField, coord: float = 1.0) -> _Holo:
         a = np.append(a, -field.k_g + 0j)
     a = a.astype(np.complex128)
     z = z.astype(np.complex128)
-    if z.size > 1:
-        # Coincident centres are one pole with the summed residue (a/0 would poison the
-        # closed-form seeds); a pole whose residues cancel is no pole.
-        uniq, which = np.unique(z, return_inverse=True)
-        if uniq.size < z.size:
-            which = which.reshape(-1)
-            a = (np.bincount(which, a.real, uniq.size)
-                 + 1j * np.bincount(which, a.imag, uniq.size)).astype(np.complex128)
-            keep = a != 0
-            z, a = uniq[keep], a[keep]
+    z, a = _merged_poles(z, a, coord)
     sing = z if field.human is None else np.append(z, complex(*field.human.position))
     abs_a = np.abs(a)
     abs_sing = abs_a if field.human is None else np.append(abs_a, field.human.q)
     return _Holo(z=z, a=a, w0=complex(field.uniform[0], -field.uniform[1]), abs_a=abs_a,
                  sing=sing, rounding=_ROUNDING * coord * abs_sing)
 
+
+def _merged_poles(z: NDArray[np.complex128], a: NDArray[np.complex128], coord: float
+                  ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """Poles ``z`` (M,) with residues ``a`` (M,), those closer than :data:`_SAME_CENTRE`
+    x ``coord`` to each other made one pole with the summed residue, and poles whose
+    residues cancel dropped.
+
+    a/0 would poison the closed-form seeds, and two poles a few ulps of ``coord`` apart are
+    one pole to every point Newton visits: their difference from one pole is a dipole,
+    below the tolerance everywhere a point is reported. Left apart, two opposite sources
+    1e-38 apart in no other flow made the whole plane |v| <= tol S."""
+    if z.size < 2:
+        return z, a
+    close = np.abs(z[:, None] - z[None, :]) <= _SAME_CENTRE * coord
+    if np.count_nonzero(close) == z.size:  # only the diagonal: the usual case
+        return z, a
+    n, which = connected_components(close, directed=False)
+    count = np.bincount(which, minlength=n)
+    zm = (np.bincount(which, z.real, n) + 1j * np.bincount(which, z.imag, n)) / count
+    am = np.bincount(which, a.real, n) + 1j * np.bincount(which, a.imag, n)
+    keep = am != 0
+    return zm[keep].astype(np.complex128), am[keep].astype(np.complex128)
+
+
+_SAME_CENTRE = 1e-15
+"""Centres closer than this times the largest coordinate are one centre (a few ulps)."""
 
 _ROUNDING = 1e-4
 """The scale S gets this times |J| |p|max of the nearest singular term (and |J| |p| of the
@@ -573,9 +591,58 @@ def _centre_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
             ad = np.abs(d)  # (NaN for coincident centres: dropped)
             keep = (ad < cell) & (ad > 0.5 * EXCLUSION * extent)
             out.append((zp + d)[keep])
+        if m > 1:
+            out.append(_pair_seeds(field, holo, extent, cell))
     if field.human is not None:
         out.append(_human_seeds(field))
     return np.concatenate(out) if out else np.zeros(0, dtype=np.complex128)
+
+
+def _pair_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
+                ) -> NDArray[np.complex128]:
+    """Closed-form seeds where two close poles balance each other and the rest.
+
+    Two poles z_i, z_j = c -+ h closer than a ``cell`` are one pole of residue a_i + a_j
+    from afar, and the expansion round either (:func:`_centre_seeds`) holds only within
+    2|h| of it. Their own zero lies beyond that: opposite vortices 1e-5 apart at k_t = 1.375
+    cancel 2.75 separations away, out of sight of the grid. With W the rest of the field at
+    the midpoint, a_i / (u + h) + a_j / (u - h) + W = 0 (u = z - c) is the quadratic
+    W u^2 + (a_i + a_j) u + (a_j - a_i) h - W h^2 = 0: both roots are seeds."""
+    zp, a = holo.z, holo.a
+    m = zp.size
+    dist = np.abs(zp[:, None] - zp[None, :])
+    np.fill_diagonal(dist, np.inf)
+    nearest = dist.argmin(axis=1)
+    close = dist[np.arange(m), nearest] < cell
+    if not close.any():
+        return np.zeros(0, dtype=np.complex128)
+    i = np.flatnonzero(close)
+    j = nearest[close]
+    key = np.unique(np.minimum(i, j) * m + np.maximum(i, j))
+    i, j = key // m, key % m
+    c = 0.5 * (zp[i] + zp[j])
+    h = 0.5 * (zp[j] - zp[i])
+    with np.errstate(all="ignore"):
+        t = a[None, :] / (c[:, None] - zp[None, :])
+        rows = np.arange(i.size)
+        t[rows, i] = 0.0
+        t[rows, j] = 0.0
+        big_w = t.sum(axis=1) + holo.w0
+        if field.goal is not None and field.goal_model != "harmonic":
+            big_w += np.conj(_goal_v_beta(field, c)[0])
+        if field.human is not None:
+            big_w += np.conj(_human_terms(field, c, False)[0])
+        big_a = a[i] + a[j]
+        big_c = (a[j] - a[i]) * h - big_w * h * h
+        disc = np.sqrt(big_a * big_a - 4.0 * big_w * big_c)
+        plus, minus = big_a + disc, big_a - disc
+        den = np.where(np.abs(plus) >= np.abs(minus), plus, minus)
+        u = np.concatenate((-2.0 * big_c / den, -den / (2.0 * big_w)))
+        z = np.concatenate((c, c)) + u
+    near = np.minimum(np.abs(z - np.concatenate((zp[i], zp[i]))),
+                      np.abs(z - np.concatenate((zp[j], zp[j]))))
+    keep = np.isfinite(z) & (near > 0.5 * EXCLUSION * extent) & (np.abs(u) < 2 * cell)
+    return z[keep].astype(np.complex128)
 
 
 _HUMAN_ANGLES = 64
@@ -692,28 +759,35 @@ def classify(jac: ArrayLike, rtol: float = 1e-6) -> tuple[str, NDArray[np.comple
     return kinds[0], eig[0]
 
 
-def _no_obstacle_terms(field: CompiledField) -> bool:
+def _no_obstacle_terms(field: CompiledField, coord: float = 1.0) -> bool:
     """True when the obstacles add nothing: every strength zero, or cancelled by an
-    obstacle at the same centre (q and k_t c summed per centre)."""
-    a = field.q - 1j * field.k_t * field.circulation
+    obstacle at the same centre (q and k_t c summed per centre, centres merged as in
+    :func:`_merged_poles`; ``coord`` the largest coordinate)."""
+    a = (field.q - 1j * field.k_t * field.circulation).astype(np.complex128)
     if not np.any(a):
         return True
-    _, which = np.unique(field.centres, axis=0, return_inverse=True)
-    net = np.zeros(int(which.max()) + 1, dtype=np.complex128)
-    np.add.at(net, which.reshape(-1), a)
+    z = (field.centres[:, 0] + 1j * field.centres[:, 1]).astype(np.complex128)
+    _, net = _merged_poles(z, a, coord)
     return not np.any(np.abs(net) > 1e-12 * np.abs(a).max())
 
 
-def _only_human(field: CompiledField) -> bool:
+def _largest_coordinate(bounds: Bounds) -> float:
+    """The largest |p| Newton visits: the corner of the bounds padded by 5 % of the extent."""
+    (x0, y0), (x1, y1) = bounds
+    pad = 0.05 * max(x1 - x0, y1 - y0)
+    return float(np.hypot(max(abs(x0 - pad), abs(x1 + pad)), max(abs(y0 - pad), abs(y1 + pad))))
+
+
+def _only_human(field: CompiledField, bounds: Bounds) -> bool:
     """True when the human's term is all there is (no flow, goal or obstacle strength)."""
     return (field.human is not None and field.goal is None and field.uniform == (0.0, 0.0)
-            and _no_obstacle_terms(field))
+            and _no_obstacle_terms(field, _largest_coordinate(bounds)))
 
 
 def rest_annuli(field: CompiledField, bounds: Bounds) -> list[RestAnnulus]:
     """The continua of rest points: when nothing but the human acts, v = 0 on the whole
     closed band D_r <= r <= D_a round it (reported when it meets the bounds); else []."""
-    if not _only_human(field):
+    if not _only_human(field, bounds):
         return []
     assert field.human is not None
     t = field.human
@@ -957,7 +1031,7 @@ def find_critical_points(
     """
     annuli = rest_annuli(field, bounds)
     if annuli or (field.goal is None and field.uniform == (0.0, 0.0)
-                  and _no_obstacle_terms(field)):
+                  and _no_obstacle_terms(field, _largest_coordinate(bounds))):
         return CriticalPoints([], annuli)  # v = 0 everywhere (or on a band): none isolated
     (x0, y0), (x1, y1) = ((float(bounds[0][0]), float(bounds[0][1])),
                           (float(bounds[1][0]), float(bounds[1][1])))
@@ -979,7 +1053,7 @@ def find_critical_points(
     pad = 0.05 * extent
     lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
     seeds = seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]
-    holo = _holo(field, float(np.hypot(*np.maximum(np.abs(lo), np.abs(hi)))))
+    holo = _holo(field, _largest_coordinate(box))
     centre = _centre_seeds(field, holo, extent, cell)
     centre = centre[(centre.real >= lo[0]) & (centre.real <= hi[0]) & (centre.imag >= lo[1])
                     & (centre.imag <= hi[1])]

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import fsolve
 
@@ -210,10 +210,6 @@ def test_ten_obstacles_every_step_agrees_with_a_fresh_search() -> None:
        st.floats(2.0, 8.0))
 def test_property_branches_are_the_searches_at_every_searched_value(
         obs: list[tuple[float, float, float, float]], k: float) -> None:
-    # Centres closer than 0.05 are left out: there the search itself can miss a point
-    # (two opposite vortices 1e-5 apart: a zero 2.75 separations away, which the trace
-    # followed and the search at one value did not find; see the closing note).
-    assume(all(math.dist(a[:2], b[:2]) >= 0.05 for i, a in enumerate(obs) for b in obs[i + 1:]))
     scene = parse_scene({
         "name": "random", "bounds": [[-2, -2], [2, 2]],
         "goal": {"position": [0, 1.5], "k": k},

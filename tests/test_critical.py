@@ -454,6 +454,61 @@ def test_every_zero_beside_weak_elements_is_found(
         assert sorted(dist.argmin(axis=0).tolist()) == list(range(ref.size))
 
 
+@pytest.mark.parametrize("gap", [1.2e-38, 1e-300, 1e-17])
+def test_opposite_poles_a_few_ulps_apart_cancel(gap: float) -> None:
+    """Two opposite sources ``gap`` apart are a dipole far below the tolerance: with nothing
+    else the field is zero to working precision and has no isolated zeros (the search had
+    reported 2211 points for the hypothesis example of four such sources), and beside a
+    Rankine half-body it changes nothing: its one saddle is where the source alone puts it."""
+    pair = [{"position": [0, 0], "q": s * q, "circulation": 0, "radius": 0.0}
+            for q in (0.05, 1.0) for s in (1, -1)]
+    pair[1]["position"] = pair[3]["position"] = [0, gap]
+    bounds = ((-1.5, -1.5), (1.5, 1.5))
+    assert find_critical_points(flow(pair, 0.0, bounds=bounds), bounds) == []
+    source = {"position": [1.0, 0.0], "q": 0.25, "circulation": 0, "radius": 0.0}
+    (cp,) = find_critical_points(flow([*pair, source], 1.0, bounds=bounds), bounds)
+    assert cp.kind == "saddle"
+    assert cp.position == pytest.approx([0.75, 0.0], abs=1e-10)
+
+
+@pytest.mark.parametrize("gap", [1e-5, 1e-4, 3e-3])
+def test_two_close_poles_that_balance_each_other_have_their_zero(gap: float) -> None:
+    """Opposite vortices ``gap`` apart at k_t = 1.375: a_1 / (z - z_1) + a_2 / (z - z_2)
+    vanishes near z_1 + a_1 (z_2 - z_1) / (a_1 + a_2), 2.75 gaps from the pair, out of sight
+    of the grid and beyond the reach of either centre's expansion; the search had missed it
+    (the trace's property test kept centres 0.05 apart for that). Checked against the
+    rational reference, all zeros."""
+    obs = [{"position": [0.1, -0.2], "q": 0.16, "circulation": 1.0, "radius": 0.0},
+           {"position": [0.1 + gap, -0.2], "q": 0.29, "circulation": -1.0, "radius": 0.0}]
+    bounds = ((-1.5, -1.5), (1.5, 1.5))
+    data: dict[str, Any] = {"name": "pair", "bounds": bounds, "obstacles": obs,
+                            "field": {"k_t": 1.375, "uniform_speed": 0.3,
+                                      "uniform_angle_deg": 20.0}}
+    f = compile_field(parse_scene(data))
+    ref, ambiguous = rational_zeros(f, bounds)
+    assert not ambiguous and ref.size == 2
+    assert np.abs(ref - (0.1 - 0.2j)).min() == pytest.approx(
+        abs((0.16 - 1.375j) / 0.45) * gap, rel=0.05)  # the pair's own zero
+    got = np.array([complex(*cp.position) for cp in find_critical_points(f, bounds)])
+    assert got.size == 2
+    dist = np.abs(got[:, None] - ref[None, :])
+    assert np.all(dist.min(axis=0) <= 1e-6 * gap)
+
+
+def test_poles_farther_apart_than_a_few_ulps_stay_apart() -> None:
+    """The merge is for rounding only: opposite sources 1e-9 apart (a dipole of moment 1e-9)
+    in a flow of 1e-4 have the stagnation points of a doublet, at x = +-sqrt(1e-9 / 1e-4)."""
+    d = 1e-9
+    pair = [{"position": [0, 0], "q": 1.0, "circulation": 0, "radius": 0.0},
+            {"position": [d, 0], "q": -1.0, "circulation": 0, "radius": 0.0}]
+    bounds = ((-0.05, -0.05), (0.05, 0.05))
+    got = find_critical_points(flow(pair, 1e-4, bounds=bounds), bounds)
+    xs = sorted(cp.position[0] for cp in got)
+    assert len(xs) == 2
+    assert xs == pytest.approx([d / 2 - math.sqrt(d / 1e-4 + d * d / 4),
+                                d / 2 + math.sqrt(d / 1e-4 + d * d / 4)], rel=1e-6)
+
+
 # ----------------------------------------------------------------------------- double zeros
 
 S_FOLD = brentq(lambda s: math.exp(s) - 1 - 2 * s, 0.5, 3.0)
