@@ -524,6 +524,54 @@ def test_new_connections_wait_their_turn(monkeypatch: pytest.MonkeyPatch) -> Non
         srv.stop()
 
 
+def test_new_tabs_panels_are_built_one_at_a_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    """viser calls on_client_connect from up to 32 threads; six tabs opening at once had
+    their panels built side by side, crowding out the tabs already dragging."""
+    import threading
+
+    import app.sandbox.security as sec
+
+    monkeypatch.setattr(sec, "NEW_CONNECTION_BURST", 8)
+    busy, most = [0], [0]
+    guard = threading.Lock()
+    real = SandboxServer._make
+
+    def make(self: SandboxServer, *args: Any, **kwargs: Any) -> Any:
+        with guard:
+            busy[0] += 1
+            most[0] = max(most[0], busy[0])
+        try:
+            time.sleep(0.05)  # a panel that takes a while to build
+            return real(self, *args, **kwargs)
+        finally:
+            with guard:
+                busy[0] -= 1
+
+    monkeypatch.setattr(SandboxServer, "_make", make)
+    srv = SandboxServer(port=0, workers=0)
+    tabs: list[WireClient] = []
+    try:
+        def open_one() -> None:
+            tab = WireClient(srv.url)
+            tab.hello()
+            tabs.append(tab)
+
+        threads = [threading.Thread(target=open_one) for _ in range(6)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(30)
+        t_end = time.monotonic() + 30
+        while len(srv.sandboxes) < 6 and time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert len(srv.sandboxes) == 6
+        assert most[0] == 1
+    finally:
+        for tab in tabs:
+            tab.close()
+        srv.stop()
+
+
 def test_a_tab_that_sends_edits_too_fast_is_read_slower(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """Panel events have a budget of their own per tab (each is work for the server): a

@@ -198,7 +198,10 @@ NEW_CONNECTIONS_PER_S = 6.0
 Each new tab costs the server about 50 ms of its interpreter (its panel, its first frame):
 62 opened at once halved another tab's frame rate for seconds. A class arriving together
 or every tab reconnecting after a restart is spread out instead."""
-NEW_CONNECTION_BURST = 16
+NEW_CONNECTION_BURST = 4
+"""New websockets one address may open at once. 16 at once (each tab's panel and first
+frame sharing the interpreter with the tabs already there) took another tab's p95 drag
+latency to 3.4-4x its quiet value; 4, with panels built one at a time, to 1.8-2x."""
 MAX_HANDSHAKE_WAIT_S = 8.0
 """A new connection that would wait longer is refused (websockets gives a handshake 10 s)."""
 

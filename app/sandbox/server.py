@@ -120,7 +120,12 @@ class SandboxServer:
         self.server.gui.configure_theme(show_share_button=False, control_width="medium")
         self.server.gui.main_panel.dock_right()  # docked: the panel never covers the view
         self._lock = threading.Lock()
+        self._building = threading.Lock()
+        """New tabs' panels are built one at a time (viser calls on_client_connect from up
+        to 32 threads: a burst of tabs would crowd out the tabs already dragging)."""
         self.sandboxes: dict[int, Sandbox] = {}
+        self._connecting: set[int] = set()
+        """Tabs whose sandbox is being made (a tab may leave before it is ready)."""
         """Per-tab sandboxes by client id (empty with --shared)."""
         self.shared_sandbox: Sandbox | None = None
         self._init_camera()
@@ -169,10 +174,28 @@ class SandboxServer:
             return
         client.gui.configure_theme(show_share_button=False, control_width="medium")
         client.gui.main_panel.dock_right()
-        sb = self._make(client.scene, client.gui, client.atomic, lambda: [client],
-                        client.flush, tab=client.client_id)
+        cid = client.client_id
         with self._lock:
-            self.sandboxes[client.client_id] = sb
+            self._connecting.add(cid)
+        with self._building:
+            here = cid in self.server.get_clients()
+            with self._lock:
+                if cid not in self._connecting or not here:  # it left while waiting
+                    self._connecting.discard(cid)
+                    return
+            sb = self._make(client.scene, client.gui, client.atomic, lambda: [client],
+                            client.flush, tab=cid)
+        here = cid in self.server.get_clients()  # (viser drops a client before its disconnect)
+        with self._lock:
+            gone = cid not in self._connecting or not here
+            self._connecting.discard(cid)
+            if not gone:
+                self.sandboxes[cid] = sb
+        if gone:  # it left while its panel was built (its disconnect found nothing to end)
+            self.gate.forget(gui_inputs(sb.gui))
+            sb.close()
+            self.pool.forget(cid)
+            return
         self._welcome(client, sb)
 
     def _welcome(self, client: viser.ClientHandle, sb: Sandbox) -> None:
@@ -185,6 +208,7 @@ class SandboxServer:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             sb = self.sandboxes.pop(client.client_id, None)
+            self._connecting.discard(client.client_id)
         if sb is not None:
             self.gate.forget(gui_inputs(sb.gui))
             sb.close()
