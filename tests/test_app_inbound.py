@@ -6,7 +6,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import msgspec
@@ -15,21 +15,12 @@ import pytest
 from app.sandbox.inbound import InboundGate
 from app.sandbox.server import SandboxServer
 from app.sandbox.wire import WireClient, has_surface
+from tests.waiting import wait_for
 
 NAN, INF = float("nan"), float("inf")
 CAMERA = {"wxyz": (1.0, 0.0, 0.0, 0.0), "position": (0.0, -3.0, 3.0), "fov": 1.3,
           "near": 0.01, "far": 1000.0, "image_height": 540, "image_width": 880,
           "look_at": (0.0, 0.0, 0.0), "up_direction": (0.0, 0.0, 1.0)}
-
-
-def wait(cond: Callable[[], Any], what: str, timeout: float = 30.0) -> Any:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        out = cond()
-        if out:
-            return out
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +68,7 @@ def test_wrong_typed_values_for_every_control_give_messages_not_tracebacks(
             vector = c.gui[label]["type"] == "GuiVector2Message"
             for v in (WRONG_VECTOR if vector else WRONG):
                 c.set_gui(label, v)
-        wait(lambda: server.gate.dropped >= dropped + len(controls) * 3, "the refusals")
+        wait_for(lambda: server.gate.dropped >= dropped + len(controls) * 3, what="the refusals")
         c.drain(0.5)
         err = capfd.readouterr().err
         assert "Traceback" not in err, err[-2000:]
@@ -85,7 +76,7 @@ def test_wrong_typed_values_for_every_control_give_messages_not_tracebacks(
         assert sb.state.scene == before  # nothing was applied
         # and the sandbox still takes a good value
         c.set_gui("k_t (vortex)", 0.25)
-        wait(lambda: sb.state.scene.field.k_t == 0.25, "k_t = 0.25")
+        wait_for(lambda: sb.state.scene.field.k_t == 0.25, what="k_t = 0.25")
     finally:
         c.close()
 
@@ -96,7 +87,7 @@ def test_only_the_value_of_a_control_can_be_set(server: SandboxServer) -> None:
         c.send("GuiUpdateMessage", uuid=c.gui_uuid("k_t (vortex)"),
                updates={"value": 1.0, "max": 1e9})
         c.send("GuiUpdateMessage", uuid=c.gui_uuid("Presentation"), updates={"disabled": True})
-        wait(lambda: "only its value can be set" in sb.state.message, "the refusal")
+        wait_for(lambda: "only its value can be set" in sb.state.message, what="the refusal")
         assert sb.gui.k_t.max == 5.0 and not sb.gui.presentation.disabled
         assert sb.state.scene.field.k_t == 0.5
     finally:
@@ -110,7 +101,7 @@ def test_an_inspect_index_that_is_no_option_is_refused(server: SandboxServer,
     try:
         c.set_gui("Point", "-7")
         c.click("Inspect (fly + close-up)")
-        wait(lambda: "'-7' is not one of its options" in sb.state.message, "the refusal")
+        wait_for(lambda: "'-7' is not one of its options" in sb.state.message, what="the refusal")
         c.drain(0.5)
         assert sb.state.inspect_index is None or sb.state.inspect_index >= 0
         assert "IndexError" not in capfd.readouterr().err
@@ -150,7 +141,7 @@ def test_shared_mode_broadcasts_only_validated_values(shared: SandboxServer) -> 
                        and "value" in m.get("updates", {})]
         assert k_t_updates and all(v == 5.0 for v in k_t_updates), k_t_updates
         assert sb.state.scene.obstacles == before.obstacles
-        wait(lambda: sb.state.scene.field.k_t == 5.0, "k_t clamped to 5")
+        wait_for(lambda: sb.state.scene.field.k_t == 5.0, what="k_t clamped to 5")
         handle = next(h for h in sb.loop.gizmos.handles.values())
         assert all(math.isfinite(x) for x in handle.position)
     finally:
@@ -180,7 +171,8 @@ def test_absurd_camera_reports_are_dropped(shared: SandboxServer) -> None:
         # a scene load lays the labels out for every tab: no internal error anywhere
         b.set_gui("Scene", next(o for o in sb.gui.scene_select.options
                                 if o != sb.gui.scene_select.value))
-        wait(lambda: sb.loop.stats.updates > 0 and not sb.state.has_dirty(), "the new scene")
+        wait_for(lambda: sb.loop.stats.updates > 0 and not sb.state.has_dirty(),
+                 what="the new scene")
         b.drain(0.5)
         assert not sb.state.message.startswith("Internal error"), sb.state.message
         assert cid in shared.server.get_clients()
@@ -219,13 +211,13 @@ def test_an_upload_with_a_huge_name_or_number_gets_one_short_line(server: Sandbo
         before = sb.state.scene
         big = b'name = "x"\nbounds = [[0, 0], [1, 1]]\n[field]\nk_t = ' + b"9" * 5000 + b"\n"
         _upload(c, "n" * 5000 + ".toml", big, len(big))
-        wait(lambda: "Upload rejected" in sb.state.message, "the refusal")
+        wait_for(lambda: "Upload rejected" in sb.state.message, what="the refusal")
         msg = sb.state.message
         assert "a number in it is too long" in msg and "\n" not in msg and len(msg) < 400
         assert sb.state.scene == before
         good = b'name = "fine"\nbounds = [[-1, -1], [1, 1]]\n'
         _upload(c, "<img src=x>" * 400 + ".toml", good, len(good))
-        wait(lambda: sb.state.scene.name == "fine", "the good upload")
+        wait_for(lambda: sb.state.scene.name == "fine", what="the good upload")
         assert all(len(o) < 200 for o in sb.gui.scene_select.options)
     finally:
         c.close()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ from app.sandbox.interaction import move_target, target_position, targets
 from app.sandbox.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
 from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
+from tests.waiting import wait_for
 
 
 def _state() -> SandboxState:
@@ -267,13 +267,6 @@ def test_the_camera_sees_every_scene_inside_the_limits(corner: tuple[str, int, i
     assert view_range(scene.extent, close=3.0 * half)[0] < 3.0 * half
 
 
-def _wait(cond: Callable[[], bool], timeout: float = 30.0) -> bool:
-    t0 = time.monotonic()
-    while not cond() and time.monotonic() - t0 < timeout:
-        time.sleep(0.05)
-    return cond()
-
-
 def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatch) -> None:
     """A scene that passes validation but whose frame cannot be computed: the panel showed
     it while the view kept the last one. Now the state goes back to the scene the view
@@ -295,13 +288,13 @@ def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatc
         sb = srv.shared_sandbox
         assert sb is not None
         st, gui, loop = sb.state, sb.loop.gui, sb.loop
-        assert _wait(lambda: loop.stats.updates > 0 and not st.has_dirty())
+        assert wait_for(lambda: loop.stats.updates > 0 and not st.has_dirty())
         good, key = st.scene, st.scene_key
         bad = resolve_scene("rankine_oval").with_updates(name="cannot draw: an oval")
         loop.updated.clear()
         st.load_scene(bad, "upload: oval.json")  # an upload, as the panel's button does
         # the failure, then a whole pass drawn (of the scene that came back)
-        assert _wait(lambda: "Could not draw" in st.message and st.scene is good
+        assert wait_for(lambda: "Could not draw" in st.message and st.scene is good
                      and loop.updated.is_set(), timeout=30)
         assert st.scene is good and st.initial_scene is good and st.scene_key == key
         assert "\n" not in st.message and "ValueError: step 3.6 is too long for" in st.message
@@ -314,10 +307,10 @@ def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatc
         # an edit that cannot be drawn goes back too (and the scene stays editable)
         loop.updated.clear()
         assert st.edit_scene(lambda s: s.with_updates(name="cannot draw: renamed"))
-        assert _wait(lambda: loop.updated.is_set() and st.scene is good
+        assert wait_for(lambda: loop.updated.is_set() and st.scene is good
                      and "Could not draw" in st.message)
         assert st.edit_scene(lambda s: s.with_updates(name="fine"))
-        assert _wait(lambda: st.drawn is not None and st.drawn.scene.name == "fine")
+        assert wait_for(lambda: st.drawn is not None and st.drawn.scene.name == "fine")
         assert gui.description.content.startswith("### fine")
     finally:
         srv.stop()
@@ -342,7 +335,7 @@ def test_the_201st_obstacle_is_refused_with_a_message() -> None:
         sb = srv.shared_sandbox
         assert sb is not None
         c.click("Add obstacle")
-        assert _wait(lambda: "obstacles" in sb.state.message)
+        assert wait_for(lambda: "obstacles" in sb.state.message)
         msg = sb.state.message
         assert "at most 200" in msg and "\n" not in msg, msg
         assert len(sb.state.scene.obstacles) == MAX_OBSTACLES

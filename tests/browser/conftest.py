@@ -9,7 +9,6 @@ from __future__ import annotations
 import io
 import math
 import os
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import SimpleNamespace
@@ -17,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+from tests.waiting import wait_for
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -82,16 +83,6 @@ def small_context(browser: Any) -> Iterator[Any]:
         yield ctx
     finally:
         ctx.close()
-
-
-def wait_for(cond: Callable[[], Any], timeout: float = 60.0, what: str = "condition") -> Any:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        out = cond()
-        if out:
-            return out
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def open_sandbox(context: Any, server: Any) -> tuple[Any, Any]:
@@ -167,13 +158,52 @@ def project(cam: Any, point: tuple[float, float, float], box: dict[str, float]
             box["y"] + (1 - ndc_y) / 2 * box["height"])
 
 
+def grab_obstacle_gizmo(server: Any, page: Any, sb: Any, index: int = 1
+                        ) -> tuple[float, float]:
+    """A steep view of the obstacles, obstacle ``index`` selected with a click on it (only
+    the selected object has a gizmo): the page point of its gizmo's y arrow."""
+    cam = server.server.get_clients()[min(server.sandboxes)].camera
+    cam.position = (0.0, -1.2, 3.2)  # position first: it drags look_at along
+    cam.look_at = (0.0, -0.2, 0.0)
+    wait_for(lambda: abs(cam.look_at[1] + 0.2) < 1e-6 and abs(cam.position[2] - 3.2) < 1e-6,
+             what="the camera")
+    settle(page)
+    box = page.locator("canvas[data-engine]").bounding_box()
+    node = sb.loop.object_nodes.handles[f"/objects/obstacle_{index}"]
+    page.mouse.click(*project(cam, tuple(node.position), box))
+    wait_for(lambda: sb.state.target == f"obstacle:{index}"
+             and f"obstacle:{index}" in sb.loop.gizmos.handles,
+             what=f"obstacle {index} selected")
+    settle(page)
+    start = np.asarray(sb.loop.gizmos.handles[f"obstacle:{index}"].position, dtype=float)
+    scale = 0.12 * sb.state.scene.extent  # the gizmo's size
+    return project(cam, tuple(start + np.array([0.0, 0.6 * scale, 0.0])), box)
+
+
+def drag_up(page: Any, grab: tuple[float, float], each: Callable[[], None] | None = None,
+            before_release: Callable[[], None] | None = None, steps: int = 10) -> None:
+    """A real mouse drag from ``grab``, 6 px up per step every 80 ms; ``each`` runs after
+    every step, ``before_release`` with the button still down."""
+    page.mouse.move(*grab)
+    page.mouse.down()
+    for k in range(1, steps + 1):
+        page.mouse.move(grab[0], grab[1] - 6 * k)
+        page.wait_for_timeout(80)
+        if each is not None:
+            each()
+    if before_release is not None:
+        before_release()
+    page.mouse.up()
+
+
 @pytest.fixture(scope="session")
 def ui() -> SimpleNamespace:
     """The helpers above, for the test modules (tests/ is not a package)."""
     return SimpleNamespace(
         open_sandbox=open_sandbox, settle=settle, canvas_pixels=canvas_pixels,
         coloured_fraction=coloured_fraction, project=project, wait_for=wait_for,
-        dismiss_notifications=dismiss_notifications,
+        dismiss_notifications=dismiss_notifications, grab_obstacle_gizmo=grab_obstacle_gizmo,
+        drag_up=drag_up,
     )
 
 

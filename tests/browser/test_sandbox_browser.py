@@ -167,37 +167,14 @@ def test_scene_dropdown_leaves_nothing_stale(tab: Any, ui: Any) -> None:
 def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
     """A real mouse drag on obstacle 1's transform gizmo (its y arrow) in the page."""
     srv, page, sb = tab
-    client = srv.server.get_clients()[min(srv.sandboxes)]
-    cam = client.camera
-    # a steep view of the obstacles; position first (it drags look_at along)
-    cam.position = (0.0, -1.2, 3.2)
-    cam.look_at = (0.0, -0.2, 0.0)
-    ui.wait_for(lambda: abs(cam.look_at[1] + 0.2) < 1e-6 and abs(cam.position[2] - 3.2) < 1e-6,
-                what="the camera")
-    ui.settle(page)
-    box = page.locator("canvas[data-engine]").bounding_box()
-    # only the selected object has a gizmo: select obstacle 1 with a click on it
-    node = sb.loop.object_nodes.handles["/objects/obstacle_1"]
-    page.mouse.click(*ui.project(cam, tuple(node.position), box))
-    ui.wait_for(lambda: sb.state.target == "obstacle:1"
-                and "obstacle:1" in sb.loop.gizmos.handles, what="obstacle 1 selected")
+    grab = ui.grab_obstacle_gizmo(srv, page, sb, 1)
     assert list(sb.loop.gizmos.handles) == ["obstacle:1"]
-    ui.settle(page)
-    gizmo = sb.loop.gizmos.handles["obstacle:1"]
-    scale = 0.12 * sb.state.scene.extent
-    start = np.asarray(gizmo.position, dtype=float)
-    grab = ui.project(cam, tuple(start + np.array([0.0, 0.6 * scale, 0.0])), box)
     before_xy = sb.state.scene.obstacles[1].position
     before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
     updates = sb.loop.stats.updates
-    page.mouse.move(*grab)
-    page.mouse.down()
-    for k in range(1, 11):
-        page.mouse.move(grab[0], grab[1] - 6 * k)
-        page.wait_for_timeout(80)
-    # live: the field followed while the button was still down
-    ui.wait_for(lambda: sb.loop.stats.updates > updates, what="a live update during the drag")
-    page.mouse.up()
+    # live: the field follows while the button is still down
+    ui.drag_up(page, grab, before_release=lambda: ui.wait_for(
+        lambda: sb.loop.stats.updates > updates, what="a live update during the drag"))
     ui.wait_for(lambda: not sb.state.dragging, what="the drag to end")
     _wait_drawn(ui, sb, updates)
     ui.settle(page)

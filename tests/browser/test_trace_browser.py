@@ -104,31 +104,11 @@ def test_trace_draws_follows_k_t_and_a_drag(tab: Any, ui: Any) -> None:
     assert sb.loop.stats.trace_ms == 0.0, "a k_t change recomputed the trace"
 
     # a real drag of obstacle 1's gizmo (its y arrow): the trace is redrawn for the new scene
-    client = srv.server.get_clients()[min(srv.sandboxes)]
-    cam = client.camera
-    cam.position = (0.0, -1.2, 3.2)
-    cam.look_at = (0.0, -0.2, 0.0)
-    ui.wait_for(lambda: abs(cam.look_at[1] + 0.2) < 1e-6, what="the camera")
-    ui.settle(page)
-    box = page.locator("canvas[data-engine]").bounding_box()
-    node = sb.loop.object_nodes.handles["/objects/obstacle_1"]
-    page.mouse.click(*ui.project(cam, tuple(node.position), box))
-    ui.wait_for(lambda: sb.state.target == "obstacle:1"
-                and "obstacle:1" in sb.loop.gizmos.handles, what="obstacle 1 selected")
-    ui.settle(page)
-    gizmo = sb.loop.gizmos.handles["obstacle:1"]
-    start = np.asarray(gizmo.position, dtype=float)
-    scale = 0.12 * sb.state.scene.extent
-    grab = ui.project(cam, tuple(start + np.array([0.0, 0.6 * scale, 0.0])), box)
+    grab = ui.grab_obstacle_gizmo(srv, page, sb, 1)
     before_xy = sb.state.scene.obstacles[1].position
-    seen_coarse = []
-    page.mouse.move(*grab)
-    page.mouse.down()
-    for k in range(1, 11):
-        page.mouse.move(grab[0], grab[1] - 6 * k)
-        page.wait_for_timeout(80)
-        seen_coarse.append("(drag: coarse)" in sb.loop.gui.trace_plot.content)
-    page.mouse.up()
+    seen_coarse: list[bool] = []
+    ui.drag_up(page, grab, each=lambda: seen_coarse.append(
+        "(drag: coarse)" in sb.loop.gui.trace_plot.content))
     ui.wait_for(lambda: not sb.state.dragging, what="the drag to end")
     ui.wait_for(lambda: not sb.state.has_dirty() and
                 "(drag: coarse)" not in sb.loop.gui.trace_plot.content, what="the idle trace")
