@@ -16,7 +16,10 @@ sandbox's worker processes set it (``--allocator sandbox``, app/sandbox/allocato
 memory kept for reuse instead of page-faulted back in).
 
     python benchmarks/bench_sensed.py [--runs 30] [--baseline main] [--allocator default]
-                                      [--scene NAME ...]
+                                      [--scene NAME ...] [--crowd N ...]
+
+``--crowd N`` adds the Fig. 4 scene with N obstacles (small discs at seeded random places:
+the obstacle limit's cost, 200, is the case the sandbox must survive).
 
 The last line printed is one JSON object.
 """
@@ -41,7 +44,7 @@ import numpy as np
 
 from app.sandbox.allocator import keep_freed_memory
 from qhcore import sensed, sim
-from qhcore.scene import resolve_scene
+from qhcore.scene import Scene, resolve_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ("fig4_holonomic_go_round", "fig6_car_follows_human", "human_walks_back",
@@ -94,11 +97,27 @@ def bench(mod: ModuleType, world: sim.World, runs: int) -> tuple[list[float], fl
     return times, cpu / wall
 
 
+def crowd_scene(n: int) -> Scene:
+    """The Fig. 4 scene with ``n`` obstacles: its own, then discs of radius 0.02 at seeded
+    random places inside the bounds."""
+    s = resolve_scene("fig4_holonomic_go_round")
+    (x0, y0), (x1, y1) = s.bounds
+    proto = s.obstacles[0].model_dump()
+    rng = np.random.default_rng(0)
+    obs: list[Any] = list(s.obstacles)
+    while len(obs) < n:
+        obs.append({**proto, "radius": 0.02,
+                    "position": (rng.uniform(x0 + 0.2, x1 - 0.2), rng.uniform(y0 + 0.2, y1 - 0.2))})
+    return s.with_updates(name=f"crowd {n}", obstacles=obs)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=30)
     ap.add_argument("--baseline", default="main")
     ap.add_argument("--scene", action="append", default=None)
+    ap.add_argument("--crowd", action="append", type=int, default=[],
+                    help="add the Fig. 4 scene with this many obstacles")
     ap.add_argument("--allocator", choices=("default", "sandbox"), default="default")
     args = ap.parse_args()
     allocator = args.allocator
@@ -115,8 +134,11 @@ def main() -> None:
           f"{'ratio':>11s} {'cpu':>9s} same")
     print(f"{'':32s} {'':6s} {'min':>8s} {'median':>8s} {'min':>7s} {'median':>7s} "
           f"{'min':>5s} {'med':>5s}")
-    for name in args.scene or SCENES:
-        world = sim.build_world(resolve_scene(name))
+    scenes = [(name, resolve_scene(name)) for name in (args.scene or ([] if args.crowd
+                                                                       else SCENES))]
+    scenes += [(f"crowd {n}", crowd_scene(n)) for n in args.crowd]
+    for name, scene in scenes:
+        world = sim.build_world(scene)
         new = sensed.SensedField.from_world(world)
         old = base.SensedField.from_world(world)
         ok = same(new.critical_points(), old.critical_points(), new.goal_node(),

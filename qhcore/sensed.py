@@ -206,6 +206,11 @@ class _Terms:
             harmonic=f.goal_model == "harmonic", k_g=f.k_g, k=f.k, human=human)
 
 
+EVAL_PAIRS = 1 << 17
+"""(point, obstacle) pairs :meth:`SensedField._eval` works on at once (about 4 MB per
+complex (N, P) array)."""
+
+
 @dataclass(frozen=True, eq=False)
 class SensedField:
     """The command field of a :class:`qhcore.sim.World`'s robot (see the module docstring).
@@ -272,6 +277,18 @@ class SensedField:
         if pts.dtype != np.float32:
             pts = pts.astype(np.float64, copy=False)
         f = self.world.field
+        # (N, P) weights in blocks of points: 8 x EVAL_PAIRS (8 MB of float64 each). With a
+        # scene of 200 obstacles the robot's view then peaks at 230 MB (354 MB unblocked).
+        # Blocks of EVAL_PAIRS made the later _eval 1.1-2.3x slower with glibc's default
+        # allocator (its trim threshold follows the largest block freed: smaller blocks,
+        # more of the heap handed back and page-faulted in again; the sandbox's workers
+        # keep freed memory, app/sandbox/allocator.py).
+        block = max(1, (EVAL_PAIRS << 3) // max(f.n_obstacles, 1))
+        if f.n_obstacles and pts.size > 2 * block:
+            flat = pts.reshape(-1, 2)
+            return np.concatenate([self.velocity(flat[i:i + block],
+                                                 obstacle_scale=obstacle_scale)
+                                   for i in range(0, flat.shape[0], block)]).reshape(pts.shape)
         if f.n_obstacles and (obstacle_scale != 0.0):
             v = velocity(f, pts, obstacle_weight=self.obstacle_weight(pts, obstacle_scale))
         else:
@@ -349,6 +366,23 @@ class SensedField:
 
     def _eval(self, z: ComplexArray, scale: float = 1.0, *, obstacles: bool | None = None
               ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray, ComplexArray]:
+        """:meth:`_eval_block` over blocks of at most :data:`EVAL_PAIRS` (point, obstacle)
+        pairs: the same values, with memory bounded (57,600 seeds in a scene of 200
+        obstacles made (N, P) arrays of 184 MB each, 650 MB at the peak)."""
+        n = z.shape[0]
+        block = max(1, EVAL_PAIRS // max(self._terms.n, 1))
+        if n <= block:
+            return self._eval_block(z, scale, obstacles=obstacles)
+        parts = [self._eval_block(z[i:i + block], scale, obstacles=obstacles)
+                 for i in range(0, n, block)]
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
+                np.concatenate([p[4] for p in parts]))
+
+    def _eval_block(self, z: ComplexArray, scale: float = 1.0, *,
+                    obstacles: bool | None = None
+                    ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray,
+                               ComplexArray]:
         """The field and its Jacobian at points z (P,) (x + i y) in one pass, float64:
         ``(w, alpha, beta, near, w_obs)``. w = v_x + i v_y; the Jacobian is the real-linear
         map dz -> alpha dz + beta conj(dz) (Wirtinger derivatives: det J = |alpha|^2 -

@@ -636,3 +636,31 @@ def test_equilibria_near_the_critical_points() -> None:
         assert conv.all()
         np.testing.assert_allclose(eq, pts, atol=1e-9 * sf.extent)
         assert [KINDS[c] for c in code] == [c.kind for c in cps]
+
+
+def test_blocks_of_points_give_the_same_field_and_critical_points(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The (obstacle, point) arrays are worked on in blocks (a scene of 200 obstacles made
+    650 MB of them): blocks of a few points give the same velocities, Jacobians and critical
+    points as one block of all (to rounding: numpy's sums group their terms by shape)."""
+    import qhcore.sensed as sensed
+
+    world = sim.build_world(wall_scene(fade=0.2, k_t=0.4))
+    sf = SensedField.from_world(world)
+    rng = np.random.default_rng(3)
+    (x0, y0), (x1, y1) = world.bounds
+    pts = rng.uniform([x0, y0], [x1, y1], size=(997, 2))
+    z = pts[:, 0] + 1j * pts[:, 1]
+    whole_v, whole_eval = sf.velocity(pts), sf._eval(z)
+    whole_cps = sf.critical_points()
+    monkeypatch.setattr(sensed, "EVAL_PAIRS", 3 * world.field.n_obstacles + 1)
+    blocked_eval = sf._eval(z)
+    np.testing.assert_allclose(sf.velocity(pts), whole_v, rtol=1e-13, atol=1e-15)
+    for a, b in zip(blocked_eval, whole_eval, strict=True):
+        scale = np.abs(b).max()
+        assert np.abs(a - b).max() <= 1e-13 * scale
+    blocked_cps = sf.critical_points()
+    assert [c.kind for c in blocked_cps] == [c.kind for c in whole_cps]
+    assert len(whole_cps) >= 2
+    np.testing.assert_allclose([c.position for c in blocked_cps],
+                               [c.position for c in whole_cps], rtol=0, atol=1e-10)
