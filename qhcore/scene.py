@@ -575,10 +575,13 @@ def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: st
     return parse_scene(data, source)
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Load a ``.toml`` or ``.json`` scene file."""
+def load_scene(path: str | Path, shown_as: str | None = None) -> Scene:
+    """Load a ``.toml`` or ``.json`` scene file; errors name it ``shown_as`` (default: the
+    path as given; the sandbox names a shipped file ``static_scenes/NAME``, never where the
+    server keeps it)."""
     path = Path(path)
-    shown = _shown(str(path), 120)  # (a file name can hold newlines and be 4 kB long)
+    shown = _shown(str(path) if shown_as is None else shown_as, 120)  # (a file name can
+    # hold newlines and be 4 kB long)
     suffix = path.suffix.lower()
     if suffix not in (".toml", ".json"):
         raise SceneError(f"{shown}: <file>: expected a .toml or .json scene file")
@@ -613,6 +616,15 @@ def scene_json_schema() -> dict[str, Any]:
     # annotation; maxItems / maxLength / minimum carry the others as well.
     schema["x-limits"] = dict(LIMITS)
     return schema
+
+
+def load_static_scene(stem: str, directory: Path = STATIC_SCENES_DIR) -> Scene:
+    """A shipped scene by its file stem, and only that: no path is tried, and errors name
+    the file ``static_scenes/NAME``."""
+    for path in list_static_scenes(directory):
+        if path.stem == stem:
+            return load_scene(path, f"static_scenes/{path.name}")
+    raise SceneError(f"{_shown(stem, 120)}: <file>: no shipped scene has this name")
 
 
 def list_static_scenes(directory: Path = STATIC_SCENES_DIR) -> list[Path]:

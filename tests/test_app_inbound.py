@@ -221,3 +221,28 @@ def test_an_upload_with_a_huge_name_or_number_gets_one_short_line(server: Sandbo
         assert all(len(o) < 200 for o in sb.gui.scene_select.options)
     finally:
         c.close()
+
+
+@pytest.mark.parametrize(("suffix", "deep"), [
+    (".json", b'{"name": "x", "bounds": [[0, 0], [1, 1]], "description": '
+     + b"[" * 5000 + b"]" * 5000 + b"}"),
+    (".toml", b'name = "x"\nbounds = [[0, 0], [1, 1]]\ndescription = '
+     + b"[" * 5000 + b"]" * 5000 + b"\n"),
+])
+def test_an_upload_nested_too_deep_gets_one_short_line(server: SandboxServer, suffix: str,
+                                                       deep: bytes) -> None:
+    """JSON and TOML nested 5000 deep raise RecursionError in their parsers; over the
+    websocket it is one line in the panel like any other bad scene, and the scene stays."""
+    from tests.test_app_security import _upload
+
+    c, sb = connect(server)
+    try:
+        before = sb.state.scene
+        _upload(c, "deep" + suffix, deep, len(deep))
+        wait_for(lambda: "Upload rejected" in sb.state.message, what="the refusal")
+        msg = sb.state.message
+        assert "deep" + suffix in msg and "nested" in msg, msg
+        assert "\n" not in msg and len(msg) < 400 and "Traceback" not in msg
+        assert sb.state.scene == before
+    finally:
+        c.close()

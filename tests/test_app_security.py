@@ -12,6 +12,7 @@ import socket
 import time
 import uuid
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -21,6 +22,8 @@ from app.sandbox.gui import MAX_UPLOAD_BYTES, UPLOAD_PART_BYTES
 from app.sandbox.security import MAX_INCOMING_MESSAGE_BYTES, AccessPolicy, parse_allowed
 from app.sandbox.server import SandboxServer, ServeError
 from app.sandbox.wire import WireClient, has_surface
+from qhcore.scene import STATIC_SCENES_DIR
+from tests.waiting import wait_for
 
 PORT = 8080
 HERE = ("127.0.0.1", PORT)
@@ -335,14 +338,49 @@ def test_dropdown_values_are_only_the_offered_options(server: SandboxServer,
     try:
         sb = _connected(server, c)
         before = sb.state.scene
-        c.set_gui("Scene", str(secret))
+        said = []
+        # one that exists and one that does not: the same refusal, so it tells nothing
+        for path in (secret, tmp_path / "no_such_file.toml"):
+            sb.state.set_message("")
+            c.set_gui("Scene", str(path))
+            said.append(wait_for(lambda: sb.state.message, what="the refusal"))
+        for msg in said:  # "Ignored Scene: '<the value, shortened>' is not one of ..."
+            assert msg.startswith("Ignored Scene: ") and " is not one of its options" in msg
+            assert not any(w in msg.lower() for w in ("exist", "no such", "expected a", "toml:"))
+        assert said[0].split(" is not one of")[1] == said[1].split(" is not one of")[1]
+        assert sb.state.scene is before
+        sb.state.set_message("")
         c.set_gui("Surface", "<script>")
-        t0 = time.monotonic()
-        while "not one of its options" not in sb.state.message and time.monotonic() - t0 < 30:
-            time.sleep(0.05)
+        wait_for(lambda: "Surface" in sb.state.message, what="the Surface refusal")
         assert sb.state.scene is before and sb.state.view.surface == "phi"
     finally:
         c.close()
+
+
+def test_the_scene_the_server_started_with_can_be_chosen_again(tmp_path: Path) -> None:
+    """``serve --scene PATH``: its entry is the file's stem (not where the teacher keeps
+    it) and choosing it again after another scene reloads it, from memory."""
+    lesson = tmp_path / "my_lesson.toml"
+    lesson.write_text((STATIC_SCENES_DIR / "fig1_two_obstacles_kt0.toml").read_text().replace(
+        'name = "', 'name = "My lesson: ', 1))
+    srv = SandboxServer(str(lesson), port=0, workers=0)
+    c = WireClient(srv.url)
+    try:
+        sb = _connected(srv, c)
+        start = sb.state.scene
+        assert start.name.startswith("My lesson")
+        options = sb.gui.scene_select.options
+        assert "my_lesson" in options and not any(str(tmp_path) in o for o in options)
+        other = next(o for o in options if o != "my_lesson")
+        c.set_gui("Scene", other)
+        wait_for(lambda: sb.state.scene is not start, what="the other scene")
+        lesson.unlink()  # chosen again, it is not read again
+        c.set_gui("Scene", "my_lesson")
+        wait_for(lambda: sb.state.scene is start, what="the start scene again")
+        assert "No shipped scene" not in sb.state.message
+    finally:
+        c.close()
+        srv.stop()
 
 
 def _partial_upload(client: WireClient, declared: int, first_part: int, name: str = "a.toml"
@@ -570,6 +608,35 @@ def test_new_tabs_panels_are_built_one_at_a_time(monkeypatch: pytest.MonkeyPatch
         for tab in tabs:
             tab.close()
         srv.stop()
+
+
+def test_a_tab_that_sends_too_many_messages_of_any_kind_is_read_slower(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The message budget holds for every kind (here camera reports, which the edit budget
+    does not count): beyond it the tab is read no further for the while, its edits too;
+    another tab is read as usual."""
+    import app.sandbox.security as sec
+
+    monkeypatch.setattr(sec, "MESSAGE_BURST", 30)
+    monkeypatch.setattr(sec, "MESSAGES_PER_S", 1e-3)
+    srv = SandboxServer(port=0, workers=0)
+    flood, other = WireClient(srv.url), WireClient(srv.url)
+    try:
+        a, b = _connected(srv, flood), _connected(srv, other)
+        flood.set_gui("k_t (vortex)", 0.25)
+        wait_for(lambda: a.state.scene.field.k_t == 0.25, what="the first edit")
+        for _ in range(40):  # over the budget, with the message before this one
+            flood.hello()
+        flood.set_gui("k_t (vortex)", 0.75)
+        other.set_gui("k_t (vortex)", 1.25)
+        _handled(other, b, 1.5)
+        time.sleep(0.5)
+        assert b.state.scene.field.k_t == 1.5  # the other tab is read as usual ...
+        assert a.state.scene.field.k_t == 0.25  # ... the flooding one no further
+    finally:
+        other.close()
+        srv.stop()  # (before: the flooding tab's close would wait for a server not reading)
+        flood.close()
 
 
 def test_a_tab_that_sends_edits_too_fast_is_read_slower(

@@ -107,6 +107,8 @@ def _serve(port: int) -> subprocess.Popen[str]:
     once it answers HTTP."""
     script = Path(sys.executable).parent / "qh-sandbox"
     if not script.exists():
+        if os.environ.get("CI"):  # .ci/run installs it: its absence is a failure there
+            pytest.fail(f"{script} is missing: .ci/run should have installed it")
         pytest.skip("no qh-sandbox script beside this interpreter (pip install -e .)")
     proc = subprocess.Popen([str(script), "serve", "--port", str(port), "--workers", "2"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True,

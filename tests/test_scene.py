@@ -14,6 +14,7 @@ from qhcore.scene import (
     SceneError,
     list_static_scenes,
     load_scene,
+    load_static_scene,
     parse_scene,
     parse_scene_text,
     resolve_scene,
@@ -370,3 +371,21 @@ def test_json_schema_carries_the_limits() -> None:
     text = props["bounds"]["description"]
     for value in (sc.MIN_SIDE, sc.MAX_SIDE, sc.MAX_ASPECT, sc.MAX_OFFSET):
         assert f"{value:g}" in text, text
+
+
+def test_a_shipped_scene_is_named_without_where_the_server_keeps_it(tmp_path: Path) -> None:
+    """The sandbox loads shipped scenes by stem only: a broken one is named
+    static_scenes/NAME (the browser never learns the server's directories), and a name that
+    is a path is not tried as one."""
+    (tmp_path / "broken.toml").write_text('name = "x"\nbounds = [[0, 0], [1, 1]]\nk_t = [\n')
+    with pytest.raises(SceneError) as err:
+        load_static_scene("broken", tmp_path)
+    assert str(err.value).startswith("static_scenes/broken.toml: ")
+    assert str(tmp_path) not in str(err.value)
+    elsewhere = tmp_path / "elsewhere.toml"
+    elsewhere.write_text((STATIC_SCENES_DIR / "fig1_two_obstacles_kt0.toml").read_text())
+    for name in (str(elsewhere), "../elsewhere", "elsewhere.toml"):
+        with pytest.raises(SceneError, match="no shipped scene has this name"):
+            load_static_scene(name, tmp_path / "none")
+    assert load_static_scene("fig1_two_obstacles_kt0").name == load_scene(
+        STATIC_SCENES_DIR / "fig1_two_obstacles_kt0.toml").name

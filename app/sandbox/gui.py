@@ -28,8 +28,8 @@ from qhcore.scene import (
     Scene,
     SceneError,
     load_scene,
+    load_static_scene,
     parse_scene_text,
-    resolve_scene,
     scenes_in_lesson_order,
 )
 
@@ -539,17 +539,25 @@ def connect(h: GuiHandles, state: SandboxState) -> None:
 
     uploaded: dict[str, Scene] = {}
     """This sandbox's last uploaded scene by dropdown key (choosing it again reloads it)."""
+    titles = scene_titles()
+    startup = next((t for t, stem in titles.items() if stem == state.scene_key), state.scene_key)
+    own = {} if startup in titles else {startup: state.scene}
+    """The scene the server was started with (``--scene PATH``), kept as it was loaded:
+    choosing its entry again reloads it without reading any file."""
 
     def on_scene(v: str) -> None:
         if v in uploaded:
             state.load_scene(uploaded[v], v)
+            return
+        if v in own:
+            state.load_scene(own[v], v)
             return
         stem = scene_titles().get(v)
         if stem is None:  # only shipped scenes by their titles: never a path from a client
             state.set_message(f"No shipped scene is called {v[:80]!r}.")
             return
         try:
-            scene = resolve_scene(stem)
+            scene = load_static_scene(stem)
         except SceneError as err:
             state.set_message(str(err))
             return

@@ -376,7 +376,8 @@ class SandboxState:
             path = {p.stem: p for p in list_static_scenes()}.get(step.scene)
             scene = None
             try:
-                scene = load_scene(path) if path is not None else None
+                scene = load_scene(path, f"static_scenes/{path.name}") \
+                    if path is not None else None
             except SceneError as err:
                 self._message_locked(f"Lesson step {index + 1}: {err}")
             if path is None:
