@@ -210,9 +210,15 @@ def test_every_corner_of_the_bounds_limits_draws(corner: tuple[str, int, int]) -
     bounds = corner_bounds(*corner)
     scene = corner_scene(bounds, car=corner[2] != 0)
     (x0, y0), (x1, y1) = bounds
-    for surface in ("phi", "robot"):
-        frame = compute_frame(FieldRequest(scene, 25600, surface, 1.0, 8, arrows=True))
-        assert frame.nx * frame.ny <= 1.1 * 25600 and min(frame.nx, frame.ny) >= 8
+    # the panel's default, and the least a busy server gives every tab (its budget)
+    for surface, vertices, density in (("phi", 25600, 8), ("robot", 25600, 8),
+                                       ("phi", MIN_VERTICES, 4), ("robot", MIN_VERTICES, 4)):
+        frame = compute_frame(FieldRequest(scene, vertices, surface, 1.0, density,
+                                           arrows=True))
+        aspect = max(x1 - x0, y1 - y0) / min(x1 - x0, y1 - y0)
+        # (square cells and at least 8 across: a corridor may need more than asked)
+        assert frame.nx * frame.ny <= 1.1 * max(vertices, 64 * aspect)
+        assert min(frame.nx, frame.ny) >= 8
         assert frame.surface_glb[:4] == b"glTF"
         assert np.isfinite(frame.height.values).all()
         assert frame.height.spacing[0] > 0 and frame.height.spacing[1] > 0
@@ -224,6 +230,8 @@ def test_every_corner_of_the_bounds_limits_draws(corner: tuple[str, int, int]) -
         assert len(frame.arrow_points) > 0
         for c in frame.critical:
             assert x0 <= c.position[0] <= x1 and y0 <= c.position[1] <= y1
+
+
 # --- a newer edit abandons a stale compute -------------------------------------------------
 
 def _compute_in_thread(p: ComputePool, req: FieldRequest, ticket: Ticket
