@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.browser.helpers import pick_option
 from tests.waiting import wait_for
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -203,7 +204,7 @@ def ui() -> SimpleNamespace:
         open_sandbox=open_sandbox, settle=settle, canvas_pixels=canvas_pixels,
         coloured_fraction=coloured_fraction, project=project, wait_for=wait_for,
         dismiss_notifications=dismiss_notifications, grab_obstacle_gizmo=grab_obstacle_gizmo,
-        drag_up=drag_up,
+        drag_up=drag_up, pick_option=pick_option,
     )
 
 

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.browser.helpers import pick_option
+
 pytestmark = pytest.mark.browser
 
 
@@ -139,8 +141,7 @@ def title(stem: str) -> str:
 
 def choose(page: Any, handle: Any, option: str) -> None:
     """Pick an option of a viser dropdown with the mouse."""
-    page.locator(f'[id="{handle._impl.uuid}"]').click(force=True)
-    page.get_by_role("option", name=option, exact=True).click(force=True)
+    pick_option(page, handle, option)
 
 
 def test_scene_dropdown_leaves_nothing_stale(tab: Any, ui: Any) -> None:

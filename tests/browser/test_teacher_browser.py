@@ -19,6 +19,7 @@ import pytest
 from app.sandbox import draw
 from qhcore.field import potential
 from qhcore.scene import resolve_scene, scenes_in_lesson_order
+from tests.browser.helpers import pick_option
 
 pytestmark = pytest.mark.browser
 
@@ -132,8 +133,7 @@ def test_top_view_overview_and_reset_view(teacher: Any, ui: Any) -> None:
 def choose_scene(page: Any, sb: Any, stem: str) -> None:
     """Pick a scene by its title in the Scene tab's dropdown, with the mouse."""
     page.get_by_role("tab", name="Scene").click(force=True)
-    page.locator(f'[id="{sb.gui.scene_select._impl.uuid}"]').click(force=True)
-    page.get_by_role("option", name=resolve_scene(stem).name, exact=True).click(force=True)
+    pick_option(page, sb.gui.scene_select, resolve_scene(stem).name)
 
 
 def test_scenes_in_lesson_order_and_a_switch_leaves_nothing(teacher: Any, ui: Any) -> None:
@@ -259,8 +259,7 @@ def test_handles_select_and_typed_positions(teacher: Any, ui: Any) -> None:
     if w != 1280:
         pytest.skip("the same at every size")
     page.get_by_role("tab", name="Objects").click(force=True)
-    page.locator(f'[id="{sb.gui.target_select._impl.uuid}"]').click(force=True)
-    page.get_by_role("option", name="goal (0.00, 1.00)", exact=True).click(force=True)
+    ui.pick_option(page, sb.gui.target_select, "goal (0.00, 1.00)")
     ui.wait_for(lambda: sb.state.target == "goal" and list(sb.loop.gizmos.handles) == ["goal"],
                 what="the goal selected, its gizmo alone")
     x_box = page.locator(f'[id="{sb.gui.position._impl.uuid}"]')
@@ -272,8 +271,10 @@ def test_handles_select_and_typed_positions(teacher: Any, ui: Any) -> None:
         box.press("Enter")
     ui.wait_for(lambda: sb.state.scene.goal.position == (0.3, 0.9), what="the typed position")
     # a refused edit says why, as a notification seen from any tab
-    page.locator(f'[id="{sb.gui.target_select._impl.uuid}"]').click(force=True)
-    page.get_by_role("option", name="robot start (0.00, -1.50)", exact=True).click(force=True)
+    # (the panel's list names the goal where it is now: synced before it is opened)
+    ui.wait_for(lambda: "goal (0.30, 0.90)" in sb.gui.target_select.options,
+                what="the panel synced")
+    ui.pick_option(page, sb.gui.target_select, "robot start (0.00, -1.50)")
     ui.wait_for(lambda: sb.state.target == "robot", what="the robot selected")
     page.get_by_role("tab", name="Field").click(force=True)  # another tab is open
     sb.state.edit_scene(lambda s: s.with_updates(robot={**s.robot.model_dump(),
