@@ -7,20 +7,23 @@ from typing import Any
 
 
 def pick_option(page: Any, handle: Any, option: str, tries: int = 3) -> None:
-    """Pick ``option`` of a viser dropdown with the mouse: open it, wait until the option
-    shows, click it. A panel sync from the server (new option labels) can re-render the
-    list while it opens, and the option is then never visible: open it again."""
+    """Pick ``option`` of a viser dropdown with the mouse: open the list, wait until the
+    option shows (software WebGL at 1920 x 1080 can keep the page busy for seconds), click
+    it, and wait until the list has closed, so that no open list covers the panel for the
+    next click. A panel sync from the server (new option labels) can re-render the list
+    while it opens, and the option then never shows: the list is closed and opened again."""
     from playwright.sync_api import Error as PlaywrightError
 
     item = page.get_by_role("option", name=option, exact=True)
     for attempt in range(tries):
         page.locator(f'[id="{handle._impl.uuid}"]').click(force=True)
         try:
-            item.wait_for(state="visible", timeout=5000)
-            item.click(force=True, timeout=5000)
+            item.wait_for(state="visible", timeout=30000)
+            item.click(force=True, timeout=30000)
+            item.wait_for(state="hidden", timeout=30000)  # the list closed
             return
         except PlaywrightError:
             if attempt == tries - 1:
                 raise
             page.keyboard.press("Escape")
-            page.wait_for_timeout(300)
+            item.wait_for(state="hidden", timeout=30000)
