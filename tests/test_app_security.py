@@ -610,6 +610,20 @@ def test_new_tabs_panels_are_built_one_at_a_time(monkeypatch: pytest.MonkeyPatch
         srv.stop()
 
 
+@contextlib.contextmanager
+def _flooding_and_other_tab() -> Iterator[tuple[WireClient, Any, WireClient, Any]]:
+    """A server of its own with two connected tabs: ``(flood, its sandbox, other, its
+    sandbox)``, closed in the order a server that stopped reading the flooding tab needs."""
+    srv = SandboxServer(port=0, workers=0)
+    flood, other = WireClient(srv.url), WireClient(srv.url)
+    try:
+        yield flood, _connected(srv, flood), other, _connected(srv, other)
+    finally:
+        other.close()
+        srv.stop()  # (before: the flooding tab's close would wait for a server not reading)
+        flood.close()
+
+
 def test_a_tab_that_sends_too_many_messages_of_any_kind_is_read_slower(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The message budget holds for every kind (here camera reports, which the edit budget
@@ -619,10 +633,7 @@ def test_a_tab_that_sends_too_many_messages_of_any_kind_is_read_slower(
 
     monkeypatch.setattr(sec, "MESSAGE_BURST", 30)
     monkeypatch.setattr(sec, "MESSAGES_PER_S", 1e-3)
-    srv = SandboxServer(port=0, workers=0)
-    flood, other = WireClient(srv.url), WireClient(srv.url)
-    try:
-        a, b = _connected(srv, flood), _connected(srv, other)
+    with _flooding_and_other_tab() as (flood, a, other, b):
         flood.set_gui("k_t (vortex)", 0.25)
         wait_for(lambda: a.state.scene.field.k_t == 0.25, what="the first edit")
         for _ in range(40):  # over the budget, with the message before this one
@@ -633,10 +644,6 @@ def test_a_tab_that_sends_too_many_messages_of_any_kind_is_read_slower(
         time.sleep(0.5)
         assert b.state.scene.field.k_t == 1.5  # the other tab is read as usual ...
         assert a.state.scene.field.k_t == 0.25  # ... the flooding one no further
-    finally:
-        other.close()
-        srv.stop()  # (before: the flooding tab's close would wait for a server not reading)
-        flood.close()
 
 
 def test_a_tab_that_sends_edits_too_fast_is_read_slower(
@@ -648,10 +655,7 @@ def test_a_tab_that_sends_edits_too_fast_is_read_slower(
 
     monkeypatch.setattr(sec, "EDIT_BURST", 5)
     monkeypatch.setattr(sec, "EDITS_PER_S", 1e-3)
-    srv = SandboxServer(port=0, workers=0)
-    flood, other = WireClient(srv.url), WireClient(srv.url)
-    try:
-        a, b = _connected(srv, flood), _connected(srv, other)
+    with _flooding_and_other_tab() as (flood, a, other, b):
         values = [0.1 * (i + 1) for i in range(20)]
         for v in values:
             flood.set_gui("k_t (vortex)", v)
@@ -662,7 +666,3 @@ def test_a_tab_that_sends_edits_too_fast_is_read_slower(
         _handled(other, b, 1.5)
         assert b.state.scene.field.k_t == 1.5  # the other tab is read as usual ...
         assert a.state.scene.field.k_t == values[4]  # ... the flood stopped at its budget
-    finally:
-        other.close()
-        srv.stop()  # (before: the flooding tab's close would wait for a server not reading)
-        flood.close()
