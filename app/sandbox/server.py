@@ -124,9 +124,9 @@ class SandboxServer:
         """New tabs' panels are built one at a time (viser calls on_client_connect from up
         to 32 threads: a burst of tabs would crowd out the tabs already dragging)."""
         self.sandboxes: dict[int, Sandbox] = {}
+        """Per-tab sandboxes by client id (empty with --shared)."""
         self._connecting: set[int] = set()
         """Tabs whose sandbox is being made (a tab may leave before it is ready)."""
-        """Per-tab sandboxes by client id (empty with --shared)."""
         self.shared_sandbox: Sandbox | None = None
         self._init_camera()
         if shared:
@@ -192,9 +192,7 @@ class SandboxServer:
             if not gone:
                 self.sandboxes[cid] = sb
         if gone:  # it left while its panel was built (its disconnect found nothing to end)
-            self.gate.forget(gui_inputs(sb.gui))
-            sb.close()
-            self.pool.forget(cid)
+            self._end_tab(cid, sb)
             return
         self._welcome(client, sb)
 
@@ -209,10 +207,14 @@ class SandboxServer:
         with self._lock:
             sb = self.sandboxes.pop(client.client_id, None)
             self._connecting.discard(client.client_id)
+        self._end_tab(client.client_id, sb)
+
+    def _end_tab(self, client_id: int, sb: Sandbox | None) -> None:
+        """A tab is gone: its sandbox (if it had one yet) ends, its compute turn too."""
         if sb is not None:
             self.gate.forget(gui_inputs(sb.gui))
             sb.close()
-        self.pool.forget(client.client_id)
+        self.pool.forget(client_id)
 
     def sandbox_for(self, client_id: int) -> Sandbox | None:
         """The sandbox a client sees (the shared one with --shared)."""
