@@ -32,17 +32,17 @@ import numpy as np
 from app.cli.sweep import local_cluster, run_dask, run_serial
 from qhcore import study as st
 
-STUDY = st.STUDIES_DIR / "two_obstacles_random.toml"
+STUDY = "two_obstacles_random"
 
 
 def workload(scenes: int) -> st.Plan:
-    s = st.load_study(STUDY)
+    s, _ = st.resolve_study(STUDY)
     assert s.family is not None
     s = s.model_copy(update={
         "family": s.family.model_copy(update={"scenes": scenes}),
         "parameters": {**s.parameters, "robot.sensor_range": [0.9]},
     })
-    return st.plan_study(s, str(STUDY), STUDY.parent)
+    return st.plan_study(s, STUDY, None)
 
 
 def rows(results: list[st.TaskResult]) -> list[tuple[Any, ...]]:

@@ -25,6 +25,8 @@ import json
 import math
 import re
 import tomllib
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -51,7 +53,7 @@ __all__ = [
     "MAX_WAYPOINTS",
     "MIN_DT",
     "MIN_SIDE",
-    "STATIC_SCENES_DIR",
+    "SHIPPED_PACKAGE",
     "CameraPose",
     "FieldParams",
     "Goal",
@@ -71,10 +73,20 @@ __all__ = [
     "scene_json_schema",
     "scene_to_dict",
     "scenes_in_lesson_order",
+    "shipped_dir",
     "write_json_schema",
 ]
 
-STATIC_SCENES_DIR = Path(__file__).resolve().parent.parent / "static_scenes"
+SHIPPED_PACKAGE = "qhcore.static_scenes"
+"""The package that holds the shipped scenes, schemas and studies: the repository's
+top-level ``static_scenes/`` folder, installed with qhcore (see pyproject.toml)."""
+
+
+def shipped_dir() -> Traversable:
+    """The shipped scenes' folder, read with :mod:`importlib.resources` (a wheel, an
+    editable install or a zip alike; never a path relative to the checkout or the working
+    directory)."""
+    return resources.files(SHIPPED_PACKAGE)
 
 
 class SceneError(ValueError):
@@ -575,14 +587,14 @@ def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: st
     return parse_scene(data, source)
 
 
-def load_scene(path: str | Path, shown_as: str | None = None) -> Scene:
-    """Load a ``.toml`` or ``.json`` scene file; errors name it ``shown_as`` (default: the
-    path as given; the sandbox names a shipped file ``static_scenes/NAME``, never where the
-    server keeps it)."""
-    path = Path(path)
+def load_scene(path: str | Path | Traversable, shown_as: str | None = None) -> Scene:
+    """Load a ``.toml`` or ``.json`` scene file (a path, or a shipped file from
+    :func:`shipped_dir`); errors name it ``shown_as`` (default: the path as given; shipped
+    files are named ``static_scenes/NAME``, never where the package keeps them)."""
+    path = Path(path) if isinstance(path, str) else path
     shown = _shown(str(path) if shown_as is None else shown_as, 120)  # (a file name can
     # hold newlines and be 4 kB long)
-    suffix = path.suffix.lower()
+    suffix = Path(path.name).suffix.lower()
     if suffix not in (".toml", ".json"):
         raise SceneError(f"{shown}: <file>: expected a .toml or .json scene file")
     try:
@@ -618,36 +630,47 @@ def scene_json_schema() -> dict[str, Any]:
     return schema
 
 
-def load_static_scene(stem: str, directory: Path = STATIC_SCENES_DIR) -> Scene:
+def load_static_scene(stem: str, directory: Path | Traversable | None = None) -> Scene:
     """A shipped scene by its file stem, and only that: no path is tried, and errors name
     the file ``static_scenes/NAME``."""
-    for path in list_static_scenes(directory):
-        if path.stem == stem:
-            return load_scene(path, f"static_scenes/{path.name}")
+    for item in list_static_scenes(directory):
+        if Path(item.name).stem == stem:
+            return load_scene(item, f"static_scenes/{item.name}")
     raise SceneError(f"{_shown(stem, 120)}: <file>: no shipped scene has this name")
 
 
-def list_static_scenes(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
-    """The scene files shipped in ``static_scenes/``, sorted by name (files whose name
-    starts with ``_`` are not scenes: ``_order.toml`` lists their lesson order)."""
-    return sorted(p for p in directory.glob("*") if p.suffix in (".toml", ".json")
-                  and not p.name.endswith(".schema.json") and not p.name.startswith("_"))
+def _is_scene_file(name: str) -> bool:
+    return (Path(name).suffix in (".toml", ".json") and not name.endswith(".schema.json")
+            and not name.startswith("_"))
 
 
-def scenes_in_lesson_order(directory: Path = STATIC_SCENES_DIR) -> list[Path]:
+def list_static_scenes(directory: Path | Traversable | None = None) -> list[Traversable]:
+    """The shipped scene files (default: :func:`shipped_dir`), sorted by name (files
+    whose name starts with ``_`` are not scenes: ``_order.toml`` lists their lesson
+    order)."""
+    folder = shipped_dir() if directory is None else directory
+    if not folder.is_dir():
+        return []
+    return sorted((p for p in folder.iterdir() if p.is_file() and _is_scene_file(p.name)),
+                  key=lambda p: p.name)
+
+
+def scenes_in_lesson_order(directory: Path | Traversable | None = None) -> list[Traversable]:
     """The shipped scenes in the order ``_order.toml`` gives (``order = [stem, ...]``),
     then any others by name: the order a teacher goes through them."""
-    scenes = list_static_scenes(directory)
-    order_file = directory / "_order.toml"
+    folder = shipped_dir() if directory is None else directory
+    scenes = list_static_scenes(folder)
+    order_file = folder / "_order.toml"
     order: list[str] = []
     if order_file.is_file():
         order = [str(x) for x in tomllib.loads(order_file.read_text("utf-8")).get("order", [])]
     rank = {stem: i for i, stem in enumerate(order)}
-    return sorted(scenes, key=lambda p: (rank.get(p.stem, len(rank)), p.stem))
+    return sorted(scenes, key=lambda p: (rank.get(Path(p.name).stem, len(rank)), p.name))
 
 
-def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Scene:
-    """Load a scene by file path, or by a static scene's file stem (``fig1_two_obstacles``)."""
+def resolve_scene(name_or_path: str, directory: Path | Traversable | None = None) -> Scene:
+    """Load a scene by file path, or by a shipped scene's file stem
+    (``fig1_two_obstacles_kt0``)."""
     path = Path(name_or_path)
     try:
         is_file = path.is_file()
@@ -655,16 +678,19 @@ def resolve_scene(name_or_path: str, directory: Path = STATIC_SCENES_DIR) -> Sce
         is_file = False
     if is_file:
         return load_scene(path)  # names the file, and refuses other suffixes
-    for candidate in list_static_scenes(directory):
-        if candidate.stem == name_or_path or candidate.name == name_or_path:
-            return load_scene(candidate)
-    names = ", ".join(p.stem for p in list_static_scenes(directory))
+    shipped = list_static_scenes(directory)
+    for candidate in shipped:
+        if Path(candidate.name).stem == name_or_path or candidate.name == name_or_path:
+            return load_scene(candidate, f"static_scenes/{candidate.name}")
+    names = ", ".join(Path(p.name).stem for p in shipped)
     raise SceneError(f"{_shown(name_or_path, 120)}: <file>: no such scene file or static scene "
                      f"({names})")
 
 
-def write_json_schema(path: Path = STATIC_SCENES_DIR / "scene.schema.json") -> None:
-    """Regenerate ``static_scenes/scene.schema.json`` (``python -m qhcore.scene``)."""
+def write_json_schema(path: Path | None = None) -> None:
+    """Regenerate ``static_scenes/scene.schema.json`` (``python -m qhcore.scene``, in a
+    checkout)."""
+    path = Path(str(shipped_dir() / "scene.schema.json")) if path is None else path
     path.write_text(json.dumps(scene_json_schema(), indent=2, sort_keys=True) + "\n",
                     encoding="utf-8")
 

@@ -59,6 +59,7 @@ import time
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -80,12 +81,12 @@ from qhcore import sim
 from qhcore.field import surface_distance
 from qhcore.scene import (
     MAX_MAGNITUDE,
-    STATIC_SCENES_DIR,
     Scene,
     SceneError,
     parse_scene,
     resolve_scene,
     scene_to_dict,
+    shipped_dir,
 )
 
 __all__ = [
@@ -93,7 +94,6 @@ __all__ = [
     "COLUMNS",
     "PLAN_FORMAT",
     "STUCK_KINDS",
-    "STUDIES_DIR",
     "Family",
     "GridStarts",
     "Plan",
@@ -106,10 +106,12 @@ __all__ = [
     "TaskResult",
     "Unit",
     "apply_parameter",
+    "list_shipped_studies",
     "load_study",
     "noise_seed",
     "parse_study",
     "plan_study",
+    "resolve_study",
     "run_task",
     "stuck_kinds",
     "study_json_schema",
@@ -118,7 +120,6 @@ __all__ = [
     "write_json_schema",
 ]
 
-STUDIES_DIR = STATIC_SCENES_DIR / "studies"
 PLAN_FORMAT = 1
 """Bumped when the expansion of a study into tasks or the table's columns change: part
 files written under another format are not mixed with new ones (see the study hash)."""
@@ -412,26 +413,56 @@ def parse_study(data: Any, source: str = "<study>") -> Study:
         raise StudyError(_one_line(err, source)) from None
 
 
-def load_study(path: str | Path) -> Study:
-    """Load a ``.toml`` or ``.json`` study file (its scene references are not resolved
-    yet: :func:`plan_study` does that)."""
-    path = Path(path)
-    suffix = path.suffix.lower()
+def load_study(path: str | Path | Traversable, shown_as: str | None = None) -> Study:
+    """Load a ``.toml`` or ``.json`` study file (a path, or a shipped one from
+    :func:`list_shipped_studies`); its scene references are not resolved yet:
+    :func:`plan_study` does that. Errors name it ``shown_as`` (default: the path)."""
+    path = Path(path) if isinstance(path, str) else path
+    shown = str(path) if shown_as is None else shown_as
+    suffix = Path(path.name).suffix.lower()
     if suffix not in (".toml", ".json"):
-        raise StudyError(f"{path}: <file>: expected a .toml or .json study file")
+        raise StudyError(f"{shown}: <file>: expected a .toml or .json study file")
     try:
         text = path.read_bytes().decode("utf-8")
     except OSError as err:
-        raise StudyError(f"{path}: <file>: {err.strerror or err}") from None
+        raise StudyError(f"{shown}: <file>: {err.strerror or err}") from None
     except UnicodeDecodeError:
-        raise StudyError(f"{path}: <file>: not UTF-8 text") from None
+        raise StudyError(f"{shown}: <file>: not UTF-8 text") from None
     try:
         data = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise StudyError(f"{path}: <file>: invalid TOML: {err}") from None
+        raise StudyError(f"{shown}: <file>: invalid TOML: {err}") from None
     except json.JSONDecodeError as err:
-        raise StudyError(f"{path}: <file>: invalid JSON: {err}") from None
-    return parse_study(data, str(path))
+        raise StudyError(f"{shown}: <file>: invalid JSON: {err}") from None
+    return parse_study(data, shown)
+
+
+def list_shipped_studies() -> list[Traversable]:
+    """The study files shipped in ``static_scenes/studies/`` (package data), by name."""
+    folder = shipped_dir() / "studies"
+    return sorted((p for p in folder.iterdir() if p.is_file()
+                   and Path(p.name).suffix in (".toml", ".json")
+                   and not p.name.endswith(".schema.json")), key=lambda p: p.name)
+
+
+def resolve_study(name_or_path: str) -> tuple[Study, Path | None]:
+    """A study by file path, or a shipped study by its file stem (``fig4_kt_sweep``), and
+    the folder its relative scene references are read from (None for a shipped study:
+    its scenes are shipped ones, by name)."""
+    path = Path(name_or_path)
+    try:
+        is_file = path.is_file()
+    except (OSError, ValueError):
+        is_file = False
+    if is_file:
+        return load_study(path), path.parent
+    shipped = list_shipped_studies()
+    for item in shipped:
+        if Path(item.name).stem == name_or_path or item.name == name_or_path:
+            return load_study(item, f"static_scenes/studies/{item.name}"), None
+    names = ", ".join(Path(p.name).stem for p in shipped)
+    raise StudyError(f"{name_or_path[:120]}: <file>: no such study file or shipped study "
+                     f"({names})")
 
 
 def study_json_schema() -> dict[str, Any]:
@@ -442,8 +473,10 @@ def study_json_schema() -> dict[str, Any]:
     return schema
 
 
-def write_json_schema(path: Path = STUDIES_DIR / "study.schema.json") -> None:
-    """Regenerate ``static_scenes/studies/study.schema.json`` (``python -m qhcore.study``)."""
+def write_json_schema(path: Path | None = None) -> None:
+    """Regenerate ``static_scenes/studies/study.schema.json`` (``python -m qhcore.study``,
+    in a checkout)."""
+    path = Path(str(shipped_dir() / "studies" / "study.schema.json")) if path is None else path
     path.write_text(json.dumps(study_json_schema(), indent=2, sort_keys=True) + "\n",
                     encoding="utf-8")
 

@@ -22,7 +22,7 @@ from app.sandbox.gui import MAX_UPLOAD_BYTES, UPLOAD_PART_BYTES
 from app.sandbox.security import MAX_INCOMING_MESSAGE_BYTES, AccessPolicy, parse_allowed
 from app.sandbox.server import SandboxServer, ServeError
 from app.sandbox.wire import WireClient, has_surface
-from qhcore.scene import STATIC_SCENES_DIR
+from qhcore.scene import shipped_dir
 from tests.waiting import wait_for
 
 PORT = 8080
@@ -293,9 +293,9 @@ def test_a_50_mb_upload_is_refused_unread(server: SandboxServer) -> None:
 
 
 def test_a_small_upload_still_loads(server: SandboxServer) -> None:
-    from qhcore.scene import STATIC_SCENES_DIR
+    from qhcore.scene import shipped_dir
 
-    text = (STATIC_SCENES_DIR / "rankine_oval.toml").read_bytes()
+    text = (shipped_dir() / "rankine_oval.toml").read_bytes()
     assert len(text) < MAX_UPLOAD_BYTES
     c = WireClient(server.url)
     try:
@@ -361,7 +361,7 @@ def test_the_scene_the_server_started_with_can_be_chosen_again(tmp_path: Path) -
     """``serve --scene PATH``: its entry is the file's stem (not where the teacher keeps
     it) and choosing it again after another scene reloads it, from memory."""
     lesson = tmp_path / "my_lesson.toml"
-    lesson.write_text((STATIC_SCENES_DIR / "fig1_two_obstacles_kt0.toml").read_text().replace(
+    lesson.write_text((shipped_dir() / "fig1_two_obstacles_kt0.toml").read_text().replace(
         'name = "', 'name = "My lesson: ', 1))
     srv = SandboxServer(str(lesson), port=0, workers=0)
     c = WireClient(srv.url)

@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 
 from qhcore.scene import (
-    STATIC_SCENES_DIR,
     Scene,
     SceneError,
     list_static_scenes,
@@ -20,6 +19,7 @@ from qhcore.scene import (
     resolve_scene,
     save_scene,
     scene_json_schema,
+    shipped_dir,
 )
 
 BASE = {"name": "t", "bounds": [[-1, -1], [1, 1]]}
@@ -207,7 +207,7 @@ def test_static_toml_scenes_have_comments() -> None:
 
 
 def test_json_schema_file_is_in_sync() -> None:
-    on_disk = json.loads((STATIC_SCENES_DIR / "scene.schema.json").read_text())
+    on_disk = json.loads((shipped_dir() / "scene.schema.json").read_text())
     assert on_disk == scene_json_schema(), "run: python -m qhcore.scene"
 
 
@@ -383,9 +383,9 @@ def test_a_shipped_scene_is_named_without_where_the_server_keeps_it(tmp_path: Pa
     assert str(err.value).startswith("static_scenes/broken.toml: ")
     assert str(tmp_path) not in str(err.value)
     elsewhere = tmp_path / "elsewhere.toml"
-    elsewhere.write_text((STATIC_SCENES_DIR / "fig1_two_obstacles_kt0.toml").read_text())
+    elsewhere.write_text((shipped_dir() / "fig1_two_obstacles_kt0.toml").read_text())
     for name in (str(elsewhere), "../elsewhere", "elsewhere.toml"):
         with pytest.raises(SceneError, match="no shipped scene has this name"):
             load_static_scene(name, tmp_path / "none")
     assert load_static_scene("fig1_two_obstacles_kt0").name == load_scene(
-        STATIC_SCENES_DIR / "fig1_two_obstacles_kt0.toml").name
+        shipped_dir() / "fig1_two_obstacles_kt0.toml").name

@@ -13,7 +13,7 @@ import pytest
 from qhcore import sim
 from qhcore import study as st
 from qhcore.field import surface_distance
-from qhcore.scene import resolve_scene
+from qhcore.scene import resolve_scene, shipped_dir
 
 Z95 = 1.959963984540054
 
@@ -41,7 +41,7 @@ def rows(p: st.Plan) -> list[tuple[Any, ...]]:
 
 
 def test_json_schema_file_is_in_sync() -> None:
-    on_disk = json.loads((st.STUDIES_DIR / "study.schema.json").read_text())
+    on_disk = json.loads((shipped_dir() / "studies" / "study.schema.json").read_text())
     assert on_disk == st.study_json_schema(), "run: python -m qhcore.study"
 
 
@@ -55,13 +55,14 @@ def test_json_schema_forbids_unknown_keys() -> None:
 
 
 def test_shipped_studies_parse_and_plan() -> None:
-    files = sorted(st.STUDIES_DIR.glob("*.toml"))
-    assert files
-    for path in files:
-        s = st.load_study(path)
-        assert s.parameters, path
+    files = st.list_shipped_studies()
+    assert [Path(f.name).stem for f in files] == ["fig4_kt_sweep", "two_obstacles_random"]
+    for item in files:
+        s, base_dir = st.resolve_study(Path(item.name).stem)
+        assert base_dir is None
+        assert s.parameters, item.name
         if s.family is None:  # a family study takes a second or two to plan: not here
-            assert st.plan_study(s, str(path), path.parent).n_runs > 0
+            assert st.plan_study(s, item.name, base_dir).n_runs > 0
 
 
 def test_parameter_values_lists_ranges_and_none() -> None:
@@ -139,7 +140,7 @@ def test_plan_errors() -> None:
 
 
 def test_scene_reference_resolves_against_the_study_folder(tmp_path: Path) -> None:
-    scene_text = (Path(st.STATIC_SCENES_DIR) / "fig4_holonomic_go_round.toml").read_text()
+    scene_text = (shipped_dir() / "fig4_holonomic_go_round.toml").read_text()
     (tmp_path / "mine.toml").write_text(scene_text)
     (tmp_path / "s.toml").write_text('name = "t"\nscene = "mine.toml"\n')
     s = st.load_study(tmp_path / "s.toml")

@@ -267,8 +267,8 @@ def run_sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers: must be at least 1, got {args.workers}")
     require_extra(args.serial)
     try:
-        study = st.load_study(args.study)
-        plan = st.plan_study(study, source=str(args.study), base_dir=Path(args.study).parent)
+        study, base_dir = st.resolve_study(args.study)
+        plan = st.plan_study(study, source=str(args.study), base_dir=base_dir)
     except st.SceneError as err:
         raise UsageError(str(err)) from None
     out, summary_path, png_path = _paths(args)

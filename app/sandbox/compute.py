@@ -77,7 +77,7 @@ from qhcore.field import (
     singular_points,
     velocity,
 )
-from qhcore.scene import Scene
+from qhcore.scene import Scene, parse_scene
 from qhcore.sensed import SensedField
 
 __all__ = ["STAGES", "ComputePool", "FieldFrame", "FieldProbe", "FieldRequest", "HumanNow",
@@ -380,6 +380,14 @@ class Ticket:
 _CANCELLED, _READY, _SEQ, _STAGE, _STEPS = range(5)
 _CANCEL_SIGNAL = getattr(signal, "SIGUSR1", None)
 
+WARM_UP_SCENE = parse_scene({
+    "name": "warm-up", "bounds": [[-2, -2], [2, 2]], "field": {"k_t": 0.5},
+    "goal": {"position": [0, 1]},
+    "obstacles": [{"position": [-0.1, 0], "q": 0.2}, {"position": [0.1, 0], "q": 0.2}],
+    "robot": {"position": [0, -1.5], "sensor_range": 1.0}})
+"""What a new worker computes once before its first request (two obstacles, a goal and a
+robot: every kernel a frame uses)."""
+
 
 def _exit_with_parent() -> None:
     """End this worker as soon as its parent is gone, even in the middle of a compute: a
@@ -419,11 +427,11 @@ def _serve_requests(conn: Connection, shared: Any) -> None:
         signal.signal(_CANCEL_SIGNAL, on_cancel)
         shared[_READY] = 1
     from app.sandbox.allocator import keep_freed_memory
-    from qhcore.scene import resolve_scene
 
     keep_freed_memory()
-    # warm up (imports, caches, allocator) so a tab's first update is not the slow one
-    compute_frame(FieldRequest(resolve_scene("fig4_holonomic_go_round"), 400, "phi", 1.0, 4))
+    # warm up (imports, caches, allocator) so a tab's first update is not the slow one; a
+    # scene made here, so a worker never depends on a file (or on which scene is served)
+    compute_frame(FieldRequest(WARM_UP_SCENE, 400, "phi", 1.0, 4))
     while True:
         try:
             seq, req = conn.recv()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,6 @@ from app.sandbox.state import SandboxState, ViewParams
 from qhcore.scene import (
     MAX_FILE_BYTES,
     MAX_OBSTACLES,
-    STATIC_SCENES_DIR,
     LessonStep,
     Scene,
     SceneError,
@@ -31,6 +31,7 @@ from qhcore.scene import (
     load_static_scene,
     parse_scene_text,
     scenes_in_lesson_order,
+    shipped_dir,
 )
 
 MAX_UPLOAD_BYTES = MAX_FILE_BYTES
@@ -146,9 +147,9 @@ STEP_S = 0.5
 NO_SELECTION = "-"
 
 
-def scene_options() -> dict[str, Path]:
-    """Static scene stem -> path, in lesson order."""
-    return {p.stem: p for p in scenes_in_lesson_order()}
+def scene_options() -> dict[str, Traversable]:
+    """Shipped scene stem -> its file, in lesson order."""
+    return {Path(p.name).stem: p for p in scenes_in_lesson_order()}
 
 
 _TITLES: dict[tuple[tuple[str, int, int], ...], dict[str, str]] = {}
@@ -160,9 +161,12 @@ def scene_titles() -> dict[str, str]:
     Read again only when a file in ``static_scenes/`` changes: the loop syncs the panel
     after every edit, and parsing every shipped scene each time was a fifth of the server's
     time while one tab sent a flood of slider moves."""
+    folder = shipped_dir()
     try:
+        # (installed from a wheel the files never change; in a checkout they may)
         key = tuple(sorted((p.name, st.st_mtime_ns, st.st_size)
-                           for p in STATIC_SCENES_DIR.iterdir() for st in (p.stat(),)))
+                           for p in folder.iterdir() for st in (p.stat(),))) \
+            if isinstance(folder, Path) else (("package", 0, 0),)
     except OSError:
         key = ()
     cached = _TITLES.get(key)
@@ -171,7 +175,7 @@ def scene_titles() -> dict[str, str]:
     out: dict[str, str] = {}
     for stem, path in scene_options().items():
         try:
-            out[load_scene(path).name] = stem
+            out[load_scene(path, f"static_scenes/{path.name}").name] = stem
         except SceneError:
             out[stem] = stem
     _TITLES.clear()

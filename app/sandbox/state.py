@@ -12,6 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Literal
 
 from qhcore.scene import (
@@ -373,7 +374,7 @@ class SandboxState:
         self.lesson_step = index
         if step.scene is not None:
             # only a shipped scene by its name: a lesson (maybe uploaded) names no paths
-            path = {p.stem: p for p in list_static_scenes()}.get(step.scene)
+            path = {Path(p.name).stem: p for p in list_static_scenes()}.get(step.scene)
             scene = None
             try:
                 scene = load_scene(path, f"static_scenes/{path.name}") \
