@@ -16,6 +16,7 @@ from app.main import main
 from qhcore import sim
 from qhcore.scene import save_scene
 from tests.conftest import CliRunner
+from tests.figure_files import file_format, png_size, svg_groups, svg_texts
 from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 
 CONTRACT_KEYS = {"outcome", "time", "final_position", "final_speed", "min_clearance",
@@ -284,3 +285,121 @@ def test_outputs_that_are_folders_are_refused_before_the_run(
     assert main(["basin", "fig4_holonomic_go_round", "--resolution", "3", "--duration", "1",
                  "--png", str(plot)]) == 0
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- the basin map's plot ------------------------------------------------------------------
+
+
+def test_basin_map_draws_the_bodies_and_the_goal_and_says_outcomes_in_words(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "basin.svg"
+    assert main(["basin", "fig4_holonomic_trapped_kt0", "--resolution", "9", "--duration",
+                 "20", "--dt", "0.02", "--json", "--png", str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["png"] == str(out) and doc["png_writer"] == "matplotlib"
+    assert file_format(out) == "svg"
+    groups = svg_groups(out)
+    assert {"obstacle-0", "obstacle-1", "goal", "goal-circle"} <= set(groups)
+    assert b"<image" in out.read_bytes(), "the outcome cells"
+    texts = svg_texts(out)
+    counts = doc["counts"]
+    assert f"reached the goal ({counts['reached_goal']} starts)" in texts
+    assert f"stuck ({counts['stuck']} starts)" in texts and counts["stuck"] > 0
+    for words in ("x (m)", "y (m)", "obstacle (square, true size)",
+                  "goal (diamond) and arrival circle (r = 0.05 m)"):
+        assert words in texts, words
+    joined = " ".join(texts)
+    assert "reached_goal" not in joined and "Outcome by start position" in joined
+    assert "hatch-stuck" in groups, "stuck cells are hatched: the map reads in greyscale"
+
+
+def test_basin_png_shows_the_bodies_and_the_goal_at_their_places(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from app.cli import plot_style as ps
+    from app.cli.basin_figure import draw_basin
+    from app.cli.plot_files import new_figure, require_matplotlib, style
+    from qhcore.scene import resolve_scene
+
+    scene = resolve_scene("fig4_holonomic_go_round")
+    res = sim.basin_map(sim.build_world(scene), 7, 30.0, 0.05)
+    require_matplotlib("test")
+    with style():
+        fig = new_figure((5.0, 5.0), 100)
+        ax = draw_basin(fig, res, scene)
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        img = np.asarray(canvas.buffer_rgba())[..., :3]
+
+    def pixel(x: float, y: float) -> list[int]:
+        px, py = ax.transData.transform((x, y))
+        return img[img.shape[0] - 1 - round(py), round(px)].tolist()
+
+    for ob in scene.obstacles:  # the squares are black at their centres
+        assert pixel(*ob.position) == [0, 0, 0]
+    assert pixel(0.0, 1.0) == [255, 255, 255], "the goal's white diamond"
+    # a start far from everything shows its outcome's colour
+    green = [int(ps.OUTCOME_STYLE["reached_goal"].colour[i:i + 2], 16) for i in (1, 3, 5)]
+    i = int(np.argmin(np.abs(res.xs - 1.0)))
+    j = int(np.argmin(np.abs(res.ys + 1.5)))
+    assert res.outcome[j, i] == sim.REACHED_GOAL
+    assert pixel(float(res.xs[i]), float(res.ys[j])) == green
+
+
+def test_builtin_writer_draws_the_bodies_and_the_goal(tmp_path: Path) -> None:
+    from qhcore.scene import resolve_scene
+
+    scene = resolve_scene("fig4_holonomic_go_round")
+    res = sim.basin_map(sim.build_world(scene), 41, 0.02, 0.02)
+    path = tmp_path / "m.png"
+    assert cli_sim.write_outcome_png(path, res, use_matplotlib=False, scene=scene) == "builtin"
+    img = _decode_png(path.read_bytes())
+    scale = img.shape[1] // 41
+    x0, dx = res.xs[0], res.xs[1] - res.xs[0]
+    y1, dy = res.ys[-1], res.ys[1] - res.ys[0]
+
+    def pixel(x: float, y: float) -> list[int]:
+        col = int(((x - x0) / dx + 0.5) * scale)
+        row = int(((y1 - y) / dy + 0.5) * scale)
+        return img[row, col].tolist()
+
+    for ob in scene.obstacles:
+        assert pixel(*ob.position) == [0, 0, 0]
+    assert pixel(0.0, 1.0) == [255, 255, 255]  # the diamond's white inside ...
+    assert [0, 0, 0] in [pixel(0.0 + d, 1.0) for d in np.linspace(0.04, 0.12, 9)]  # ... edge
+    assert pixel(1.2, -1.6) == cli_sim.OUTCOME_RGB[res.outcome[2, 38]].tolist()
+
+
+def test_basin_plot_formats_and_print_resolution(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    base = ["basin", "fig4_holonomic_go_round", "--resolution", "3", "--duration", "1"]
+    assert main([*base, "--png", str(tmp_path / "b.pdf")]) == 0
+    assert file_format(tmp_path / "b.pdf") == "pdf"
+    assert main([*base, "--png", str(tmp_path / "b.png")]) == 0
+    from app.cli.basin_figure import default_size
+    from qhcore.scene import resolve_scene
+
+    width_in = default_size(sim.basin_map(sim.build_world(resolve_scene(
+        "fig4_holonomic_go_round")), 3, 1.0, 0.01))[0]
+    assert png_size(tmp_path / "b.png")[0] == round(width_in * 300), "300 dpi by default"
+    assert main([*base, "--png", str(tmp_path / "c.png"), "--dpi", "80"]) == 0
+    assert png_size(tmp_path / "c.png")[0] == 480
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("name", ["b.jpg", "b.tiff", "b.svg.gz"])
+def test_a_bad_basin_plot_suffix_is_refused_before_the_run(
+        tmp_path: Path, name: str, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    def no_run(*a: object, **k: object) -> None:
+        raise AssertionError("the map ran before the suffix was checked")
+
+    monkeypatch.setattr(sim, "basin_map", no_run)
+    assert main(["basin", "fig4_holonomic_go_round", "--resolution", "3", "--png",
+                 str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: --png: ") and name in err
+    assert ".png, .pdf or .svg" in err and not any(tmp_path.iterdir())

@@ -16,6 +16,7 @@ import pytest
 
 from app.main import main
 from tests.conftest import CliRunner
+from tests.figure_files import file_format, png_size, svg_texts
 
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
@@ -248,3 +249,41 @@ def test_local_cluster_default_path(tmp_path: Path, serial_table: Any,
     doc = json.loads(capsys.readouterr().out)
     assert doc["execution"] == "local" and doc["workers"] == 1 and doc["tasks"] == 1
     assert pq.read_table(tmp_path / "l.parquet").equals(serial_table)
+
+
+def test_plot_in_words_in_the_format_of_its_suffix(tmp_path: Path, serial_table: Any,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    study = write(tmp_path)
+    svg = tmp_path / "plot.svg"
+    assert main(["sweep", str(study), "--serial", "--out", str(tmp_path / "t.parquet"),
+                 "--png", str(svg), "--no-progress", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["png"] == str(svg) and file_format(svg) == "svg"
+    texts = svg_texts(svg)
+    for words in ("k_t (vortex gain)", "reached the goal", "stuck", "stuck at a saddle",
+                  "timed out"):
+        assert words in texts, words
+    assert any(t.startswith("sensor range = 0.9 m (n = ") for t in texts)
+    assert any(t.startswith("sensor range = none (every obstacle sensed) (n = ") for t in texts)
+    joined = " ".join(texts)
+    for raw in ("field.k_t", "robot.sensor_range", "reached_goal", "stuck:saddle"):
+        assert raw not in joined, raw
+    # the parts are there now: the same study again, as a PDF and a PNG at print resolution
+    for name, fmt in (("plot.pdf", "pdf"), ("plot.png", "png")):
+        assert main(["sweep", str(study), "--serial", "--out", str(tmp_path / "t.parquet"),
+                     "--png", str(tmp_path / name), "--no-progress"]) == 0
+        assert file_format(tmp_path / name) == fmt
+    capsys.readouterr()
+    w, h = png_size(tmp_path / "plot.png")
+    assert (w, h) == (round((3.4 * 2 + 0.4) * 300), round((2.9 + 1.1) * 300))
+
+
+def test_a_bad_plot_suffix_is_refused_before_the_study_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "t.parquet"
+    assert main(["sweep", str(write(tmp_path)), "--serial", "--out", str(out), "--png",
+                 str(tmp_path / "plot.jpg"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: --png: ") and "plot.jpg" in err
+    assert not out.exists() and not (tmp_path / "t.parquet.parts").exists()

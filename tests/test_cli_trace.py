@@ -1,14 +1,17 @@
-"""``qh-sandbox trace``: the JSON contract, the table, bad arguments (exit 2, one line)."""
+"""``qh-sandbox trace``: the JSON contract, the table, bad arguments (exit 2, one line), the
+plot of ``--out``/``--png`` (format by suffix, words, events)."""
 
 from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
 from app.main import main
 from tests.conftest import CliRunner
+from tests.figure_files import file_format, marker_shape, png_size, svg_groups, svg_root, svg_texts
 
 
 def test_subprocess_json_fig4(cli: CliRunner) -> None:
@@ -89,3 +92,71 @@ def test_a_long_trace_needs_allow_long_and_shows_progress(
     out = capsys.readouterr()
     assert json.loads(out.out)["steps"] == 20
     assert "trace [" in out.err and "s left" in out.err and "100%" in out.err
+
+
+# --- the plot (--out, alias --png) ---------------------------------------------------------
+
+
+def test_out_plots_x_and_y_by_kind_with_the_events_in_words(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "trace.svg"
+    assert main(["trace", "fig4_holonomic_go_round", "--steps", "60", "--json", "--out",
+                 str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["plot"] == str(out) and file_format(out) == "svg"
+    texts = svg_texts(out)
+    for words in ("k_t (vortex gain)", "x of the critical point (m)",
+                  "y of the critical point (m)", "saddle", "stable node"):
+        assert words in texts, words
+    assert "field.k_t" not in " ".join(texts), "the key in words, not its path"
+    words = " ".join(texts)  # a wrapped legend entry is one <text> a line
+    assert "event 1: saddle-node at k_t = 0.6275, (\N{MINUS SIGN}0.507, 0.899): saddle " \
+           "and stable node (#0, #2) meet and vanish" in words
+    groups = svg_groups(out)
+    # every branch drawn in both panels, and the event marked in both
+    for i in range(len(doc["branches"])):
+        assert f"branch-{i}-x" in groups and f"branch-{i}-y" in groups
+    assert {"event-1-x", "event-1-y"} <= set(groups)
+    root = svg_root(out)
+    assert marker_shape(root, groups["event-1-x"]) == marker_shape(root, groups["event-1-y"])
+
+
+def test_png_alias_and_formats_follow_the_suffix(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    for name, fmt in (("t.png", "png"), ("t.pdf", "pdf"), ("t", "png")):
+        out = tmp_path / name
+        assert main(["trace", "fig3_two_obstacles_kt1", "--steps", "20", "--png", str(out),
+                     "--dpi", "50"]) == 0
+        assert capsys.readouterr().out.endswith(f"plot: {out}\n")
+        assert file_format(out) == fmt, name
+    from app.cli.trace_figure import DEFAULT_SIZE_IN
+
+    assert png_size(tmp_path / "t.png") == (round(DEFAULT_SIZE_IN[0] * 50),
+                                            round(DEFAULT_SIZE_IN[1] * 50))
+    assert main(["trace", "fig3_two_obstacles_kt1", "--steps", "20", "--out",
+                 str(tmp_path / "d.png")]) == 0
+    assert png_size(tmp_path / "d.png")[0] == round(DEFAULT_SIZE_IN[0] * 300), "print dpi"
+    capsys.readouterr()
+    assert main(["trace", "fig3_two_obstacles_kt1", "--steps", "20", "--out",
+                 str(tmp_path / "e.svg")]) == 0
+    assert "no events: no two critical points meet in this range" in svg_texts(
+        tmp_path / "e.svg")
+
+
+@pytest.mark.parametrize("name", ["t.jpg", "t.gif", "t.png.txt"])
+def test_a_bad_plot_suffix_is_refused_before_the_trace(
+        tmp_path: Path, name: str, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import trace as cli_trace
+
+    def no_trace(*a: object, **k: object) -> None:
+        raise AssertionError("traced before the suffix was checked")
+
+    monkeypatch.setattr(cli_trace, "trace_critical_points", no_trace)
+    for flag in ("--out", "--png"):
+        assert main(["trace", "fig4_holonomic_go_round", flag, str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("error: --out: ") and name in err
+    assert not any(tmp_path.iterdir())

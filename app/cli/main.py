@@ -1,5 +1,5 @@
 """The ``qh-sandbox`` command line: ``serve`` (the default), ``analyze``, ``trace``,
-``simulate``, ``basin``, ``sweep``.
+``simulate``, ``basin``, ``sweep``, ``plot``, ``figures``.
 
 Every subcommand that takes ``--json`` prints one JSON document on stdout. A bad scene or
 argument prints one line on stderr naming the problem and exits with status 2.
@@ -22,8 +22,9 @@ from app.cli.common import (
     positive_float,
     seed_number,
 )
+from app.cli.plot_files import PRINT_DPI
 
-COMMANDS = ("serve", "analyze", "trace", "simulate", "basin", "sweep")
+COMMANDS = ("serve", "analyze", "trace", "simulate", "basin", "sweep", "plot", "figures")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -63,6 +64,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "that are born (default 1)")
     _add_allow_long(trace)
     trace.add_argument("--json", action="store_true", help="print one JSON document")
+    trace.add_argument("--out", "--png", dest="out", default=None, metavar="FILE",
+                       help="plot the critical points' x and y against the key, with the "
+                       "events: .png, .pdf or .svg (the suffix picks the format)")
+    trace.add_argument("--dpi", type=positive_float, default=PRINT_DPI,
+                       help=f"resolution of the plot, dots per inch (default {PRINT_DPI}, "
+                       "print)")
 
     simulate = sub.add_parser("simulate", help="run the scene's robot (and human)")
     simulate.add_argument("scene")
@@ -87,7 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seed of the sensor noise (overrides simulation.seed)")
     _add_allow_long(basin)
     basin.add_argument("--json", action="store_true")
-    basin.add_argument("--png", default=None, help="write the outcome map as a PNG")
+    basin.add_argument("--png", default=None, metavar="FILE",
+                       help="write the outcome map with the bodies and the goal: .png, .pdf "
+                       "or .svg (the suffix picks the format; no suffix: PNG)")
+    basin.add_argument("--dpi", type=positive_float, default=PRINT_DPI,
+                       help=f"resolution of the map, dots per inch (default {PRINT_DPI}, "
+                       "print)")
 
     sweep = sub.add_parser("sweep", help="a parameter study: outcome fractions over many "
                            "scenes and starts (Dask, or --serial)")
@@ -106,6 +118,19 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--json", action="store_true", help="print the summary as one JSON "
                        "document")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+    from app.cli.plot import add_plot_arguments
+
+    plot = sub.add_parser("plot", help="a figure of the scene as the paper draws it: bodies, "
+                          "goal, human, surface, streamlines, critical points, the run")
+    add_plot_arguments(plot, finite=finite_float, positive=positive_float, seed=seed_number)
+    _add_allow_long(plot)
+
+    from app.cli.figures import add_figures_arguments
+
+    figures = sub.add_parser("figures", help="regenerate the paper's Figs. 1-6 and the "
+                             "default scene's k_t trace in one command")
+    add_figures_arguments(figures, positive=positive_float)
     return parser
 
 
@@ -197,6 +222,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             from app.cli.sweep import run_sweep
 
             return run_sweep(args)
+        if args.command == "plot":
+            from app.cli.plot import run_plot
+
+            return run_plot(args)
+        if args.command == "figures":
+            from app.cli.figures import run_figures
+
+            return run_figures(args)
         return _serve(args)
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)

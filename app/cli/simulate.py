@@ -7,9 +7,13 @@ the contract's JSON document (``qhcore.sim.summary``) and writes one CSV row per
 
 ``basin SCENE [--resolution N] [--duration S] [--dt S] [--k-t K] --json [--png PATH]``
 starts a robot at every node of an N x N grid over the bounds and prints the outcome per
-start (``outcome`` rows indexed [iy][ix], ``time`` likewise, ``counts``), and writes a PNG
-map (matplotlib if importable, else a small built-in PNG writer). Long runs draw a
-progress bar with the time left on stderr.
+start (``outcome`` rows indexed [iy][ix], ``time`` likewise, ``counts``), and writes the
+map with the scene's bodies and goal drawn on it (:mod:`app.cli.basin_figure`: outcomes in
+words, at print resolution) in the format of the suffix of ``--png`` (.png, .pdf, .svg; a
+name without a suffix is a PNG; any other suffix is refused before any work). Without
+matplotlib a PNG is still written, by a small built-in writer (bodies in black, the goal a
+white diamond); a PDF or SVG then needs the ``study`` extra. Long runs draw a progress bar
+with the time left on stderr.
 
 Both refuse, in one line and before any work, a run over the interactive limits of
 :mod:`app.cli.common` (``simulate``: steps; ``basin``: starts per side and starts x steps x
@@ -37,6 +41,7 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
+from app.cli.basin_figure import basin_title, write_basin_plot
 from app.cli.common import (
     HARD_BASIN_RESOLUTION,
     HARD_RUN_STEPS,
@@ -49,16 +54,25 @@ from app.cli.common import (
     load_cli_scene,
     output_path,
 )
+from app.cli.plot_files import (
+    PRINT_DPI,
+    check_size,
+    have_matplotlib,
+    plot_path,
+    require_matplotlib,
+)
 from qhcore import sim
+from qhcore.field import compile_field, inside_obstacles
 from qhcore.scene import Scene
 
-# Colours (RGB) of the outcome map: index = outcome code (0 unused).
+# Colours (RGB) of the built-in writer's outcome map: index = outcome code (0 unused); the
+# Okabe-Ito colours of app.cli.plot_style.OUTCOME_STYLE.
 OUTCOME_RGB = np.array([
     [255, 255, 255],  # running (not used in a finished map)
-    [46, 160, 67],    # reached_goal: green
-    [240, 160, 30],   # stuck: orange
-    [210, 40, 40],    # collision (or a start inside an obstacle): red
-    [150, 150, 150],  # timeout: grey
+    [0, 158, 115],    # reached_goal: bluish green
+    [230, 159, 0],    # stuck: orange
+    [0, 114, 178],    # collision (or a start inside an obstacle): blue
+    [153, 153, 153],  # timeout: grey
 ], dtype=np.uint8)
 PROGRESS_MIN_WORK = 2_000_000
 """Robot-steps above which basin draws a progress bar."""
@@ -166,8 +180,12 @@ def run_basin(args: argparse.Namespace) -> int:
     check_cost("--resolution/--duration", f"{n} x {n} starts x {steps:.6g} steps x {terms} "
                f"(obstacles + 1) is {n * n * steps * terms:.3g}", n * n * steps * terms,
                MAX_BASIN_WORK, getattr(args, "allow_long", False))
+    png_fmt = "png"
     if args.png:
-        output_path("--png", args.png)
+        png_fmt = plot_path("--png", args.png)[1]
+        if png_fmt != "png" or not have_matplotlib():
+            require_matplotlib(f"basin --png (a .{png_fmt} file)")
+        check_size(None, getattr(args, "dpi", PRINT_DPI))
     world = sim.build_world(scene, k_t=args.k_t, seed=args.seed)
     work = n * n * steps
     progress = Progress(sys.stderr, "basin") if work >= PROGRESS_MIN_WORK else None
@@ -191,7 +209,10 @@ def run_basin(args: argparse.Namespace) -> int:
     }
     if args.png:
         try:
-            doc["png_writer"] = write_outcome_png(Path(args.png), result)
+            doc["png_writer"] = write_outcome_png(
+                Path(args.png), result, scene=scene, fmt=png_fmt,
+                dpi=getattr(args, "dpi", PRINT_DPI),
+                title=basin_title(scene, world.field.k_t, duration))
         except OSError as err:
             raise UsageError(f"--png: {args.png}: {err.strerror or err}") from None
         doc["png"] = str(args.png)
@@ -202,13 +223,34 @@ def run_basin(args: argparse.Namespace) -> int:
     return 0
 
 
-def outcome_image(result: sim.BasinResult, scale: int | None = None) -> NDArray[np.uint8]:
+def outcome_image(result: sim.BasinResult, scale: int | None = None,
+                  scene: Scene | None = None) -> NDArray[np.uint8]:
     """(H, W, 3) RGB image of the outcome map, y up (row 0 is the top), each cell a
-    ``scale x scale`` block (default: at least 400 px wide)."""
+    ``scale x scale`` block (default: at least 400 px wide); with ``scene``, its bodies in
+    black and its goal as a white diamond with a black edge."""
     n = result.outcome.shape[1]
     scale = scale or max(1, math.ceil(400 / n))
     rgb = OUTCOME_RGB[np.clip(result.outcome, 0, len(OUTCOME_RGB) - 1)][::-1]
-    return np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
+    img = np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
+    if scene is None:
+        return img
+    # Pixel centres in scene units: each start is the centre of its cell.
+    xs, ys = result.xs, result.ys
+    dx = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
+    dy = float(ys[1] - ys[0]) if len(ys) > 1 else 1.0
+    h, w, _ = img.shape
+    px = xs[0] + ((np.arange(w) + 0.5) / scale - 0.5) * dx
+    py = ys[-1] - ((np.arange(h) + 0.5) / scale - 0.5) * dy
+    pts = np.stack(np.broadcast_arrays(px[None, :], py[:, None]), axis=-1)
+    if scene.obstacles:
+        img[inside_obstacles(compile_field(scene), pts)] = 0
+    if scene.goal is not None:
+        gx, gy = scene.goal.position
+        half = max(scene.goal.radius, 4 * max(dx, dy) / scale)
+        d = (np.abs(pts[..., 0] - gx) + np.abs(pts[..., 1] - gy)) / half
+        img[d <= 1.0] = 0
+        img[d <= 0.7] = 255
+    return img
 
 
 def write_png_rgb(path: Path, rgb: NDArray[np.uint8]) -> None:
@@ -225,32 +267,14 @@ def write_png_rgb(path: Path, rgb: NDArray[np.uint8]) -> None:
     path.write_bytes(png)
 
 
-def write_outcome_png(path: Path, result: sim.BasinResult, *,
-                      use_matplotlib: bool = True) -> str:
-    """Write the outcome map; returns ``"matplotlib"`` or ``"builtin"`` (the writer used)."""
-    if use_matplotlib:
-        try:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            from matplotlib import pyplot as plt
-            from matplotlib.colors import ListedColormap
-            from matplotlib.patches import Patch
-        except ImportError:
-            pass
-        else:
-            fig, ax = plt.subplots(figsize=(6, 6), dpi=100)
-            cmap = ListedColormap(OUTCOME_RGB / 255.0)
-            xs, ys = result.xs, result.ys
-            ax.imshow(result.outcome, origin="lower", cmap=cmap, vmin=-0.5, vmax=4.5,
-                      extent=(xs[0], xs[-1], ys[0], ys[-1]), interpolation="nearest")
-            ax.set_xlabel("x")
-            ax.set_ylabel("y")
-            ax.set_title("outcome by start position")
-            ax.legend(handles=[Patch(color=OUTCOME_RGB[c] / 255.0, label=sim.STATUS_NAMES[c])
-                               for c in range(1, 5)], loc="upper right", fontsize=8)
-            fig.savefig(path, format="png")  # the name as given: no ".png" appended
-            plt.close(fig)
-            return "matplotlib"
-    write_png_rgb(path, outcome_image(result))
+def write_outcome_png(path: Path, result: sim.BasinResult, *, use_matplotlib: bool = True,
+                      scene: Scene | None = None, fmt: str = "png", title: str = "",
+                      dpi: float = PRINT_DPI) -> str:
+    """Write the outcome map (with ``scene``'s bodies and goal) as ``fmt``; returns
+    ``"matplotlib"`` or ``"builtin"`` (the writer used: a PNG without matplotlib)."""
+    if use_matplotlib and have_matplotlib():
+        require_matplotlib("basin --png")
+        write_basin_plot(path, fmt, result, scene, dpi=dpi, title=title)
+        return "matplotlib"
+    write_png_rgb(path, outcome_image(result, scene=scene))
     return "builtin"

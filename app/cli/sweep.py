@@ -18,7 +18,8 @@ interrupted study resumes) and refuses a parts folder of another study. Then one
 a row per run sorted by (scene, point, start), goes to ``OUT`` (Parquet or CSV by suffix,
 default ``STUDY.parquet``), the summary (outcome fractions per parameter point with 95 %
 Wilson score intervals) to ``--summary`` (default ``OUT`` with ``.summary.json``) and its plot
-to ``--png`` (default ``OUT`` with ``.png``). ``--json`` prints the summary document on
+to ``--png`` (default ``OUT`` with ``.png``; .png, .pdf or .svg by the suffix, at 300 dpi,
+parameters and outcomes in words: :func:`plot_summary`). ``--json`` prints the summary document on
 stdout; otherwise a table. A progress bar goes to stderr.
 
 Needs the ``study`` extra (dask[distributed], pyarrow, matplotlib); without it the command
@@ -42,15 +43,27 @@ from typing import Any, TextIO
 import numpy as np
 
 from app.cli.common import UsageError, output_path
+from app.cli.plot_files import (
+    PRINT_DPI,
+    fit_legend,
+    new_figure,
+    plot_format,
+    plot_path,
+    require_matplotlib,
+    save_figure,
+    style,
+)
+from app.cli.plot_style import outcome_style
+from app.cli.words import (
+    outcome_label,
+    parameter_label,
+    parameter_symbol,
+    parameter_value_text,
+)
 from qhcore import study as st
 
 PART_GLOB = "part-*.parquet"
 MANIFEST = "manifest.json"
-_OUTCOME_COLOURS = {
-    "reached_goal": "#2ea043", "stuck": "#f0a01e", "stuck:saddle": "#d2691e",
-    "stuck:trap": "#8b4513", "stuck:short_of_goal": "#daa520", "collision": "#d22828",
-    "timeout": "#969696",
-}
 
 
 def require_extra(serial: bool) -> None:
@@ -259,7 +272,7 @@ def _paths(args: argparse.Namespace) -> tuple[Path, Path, Path]:
     png = Path(args.png) if args.png else stem.with_name(stem.name + ".png")
     # checked before the study runs (a folder once got its plot silently as DIR.png)
     return output_path("--out", out), output_path("--summary", summary), \
-        output_path("--png", png)
+        plot_path("--png", png)[0]
 
 
 def run_sweep(args: argparse.Namespace) -> int:
@@ -384,73 +397,82 @@ def text_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def plot_summary(path: Path, doc: dict[str, Any], max_panels: int = 12) -> None:
+def plot_summary(path: Path, doc: dict[str, Any], max_panels: int = 12,
+                 dpi: float = PRINT_DPI) -> None:
     """Fraction of each outcome against the first parameter (bands: the Wilson interval),
-    one panel per combination of the other parameters; bars without parameters."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
+    one panel per combination of the other parameters; bars without parameters. Written in
+    the format of ``path``'s suffix at ``dpi``; parameters and outcomes in words with units
+    (:mod:`app.cli.words`), each outcome its own colour, marker and dash pattern."""
+    require_matplotlib("sweep")
+    fmt = plot_format("--png", path)
     keys = list(doc["parameters"])
     groups = doc["groups"]
     cats = [c for c in doc["categories"]
             if any(g["counts"].get(c, 0) for g in groups)] or list(doc["categories"])
-    if not keys:
-        fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-        g = groups[0]
-        fr = [g["fractions"][c] for c in cats]
-        vals = [f["fraction"] or 0.0 for f in fr]
-        err = [[v - (f["low"] or 0.0) for v, f in zip(vals, fr, strict=True)],
-               [(f["high"] or 0.0) - v for v, f in zip(vals, fr, strict=True)]]
-        ax.bar(cats, vals, yerr=err, capsize=4,
-               color=[_OUTCOME_COLOURS.get(c, "#555555") for c in cats])
-        ax.set_ylim(0, 1)
-        ax.set_ylabel("fraction of runs")
-        ax.set_title(f"{doc['study']} (n = {g['n']})", fontsize=10)
-        fig.tight_layout()
-        fig.savefig(path, format="png")
-        plt.close(fig)
-        return
-    xkey, others = keys[0], keys[1:]
-    panels: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
-    for g in groups:
-        panels.setdefault(tuple(g["parameters"][k] for k in others), []).append(g)
-    items = list(panels.items())[:max_panels]
-    ncol = min(len(items), 3)
-    nrow = math.ceil(len(items) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), dpi=100,
-                             squeeze=False, sharey=True)
-    xs_all = [g["parameters"][xkey] for g in groups]
-    categorical = any(v is None for v in xs_all)
-    labels = list(dict.fromkeys(_fmt_value(v) for v in xs_all))
-    for ax, (combo, gs) in zip(axes.ravel(), items, strict=False):
-        xv = np.array([labels.index(_fmt_value(g["parameters"][xkey])) if categorical
-                       else g["parameters"][xkey] for g in gs], dtype=float)
-        order = np.argsort(xv, kind="stable")
-        xv = xv[order]
-        gs = [gs[i] for i in order]
-        for c in cats:
-            f = [g["fractions"][c] for g in gs]
-            y = np.array([np.nan if v["fraction"] is None else v["fraction"] for v in f])
-            lo = np.array([np.nan if v["low"] is None else v["low"] for v in f])
-            hi = np.array([np.nan if v["high"] is None else v["high"] for v in f])
-            colour = _OUTCOME_COLOURS.get(c, "#555555")
-            ax.plot(xv, y, "o-", color=colour, label=c, ms=3, lw=1.5)
-            ax.fill_between(xv, lo, hi, color=colour, alpha=0.2, lw=0)
-        ax.set_ylim(-0.02, 1.02)
-        ax.set_xlabel(xkey)
-        if categorical:
-            ax.set_xticks(range(len(labels)), labels)
-        n = sum(g["n"] for g in gs)
-        title = ", ".join(f"{k} = {_fmt_value(v)}" for k, v in zip(others, combo, strict=True))
-        ax.set_title(f"{title} (n = {n})" if title else f"n = {n}", fontsize=9)
-        ax.grid(alpha=0.3)
-    for ax in axes.ravel()[len(items):]:
-        ax.set_visible(False)
-    axes[0, 0].set_ylabel("fraction of runs (95 % Wilson band)")
-    axes[0, 0].legend(fontsize=8, loc="best")
-    fig.suptitle(doc["study"], fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    with style():
+        if not keys:
+            fig = new_figure((5.0, 3.6), dpi)
+            ax = fig.add_subplot()
+            g = groups[0]
+            fr = [g["fractions"][c] for c in cats]
+            vals = [f["fraction"] or 0.0 for f in fr]
+            err = [[v - (f["low"] or 0.0) for v, f in zip(vals, fr, strict=True)],
+                   [(f["high"] or 0.0) - v for v, f in zip(vals, fr, strict=True)]]
+            bars = ax.bar([outcome_label(c) for c in cats], vals, yerr=err, capsize=4,
+                          color=[outcome_style(c).colour for c in cats], edgecolor="#1a1a1a",
+                          lw=0.6)
+            for bar, c in zip(bars, cats, strict=True):
+                bar.set_hatch(outcome_style(c).hatch)
+            ax.set_ylim(0, 1)
+            ax.set_ylabel("fraction of runs (95 % Wilson interval)")
+            ax.tick_params(axis="x", labelrotation=20)
+            ax.set_title(f"{doc['study']} (n = {g['n']})")
+            save_figure(fig, path, fmt, dpi, "--png")
+            return
+        xkey, others = keys[0], keys[1:]
+        panels: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+        for g in groups:
+            panels.setdefault(tuple(g["parameters"][k] for k in others), []).append(g)
+        items = list(panels.items())[:max_panels]
+        ncol = min(len(items), 3)
+        nrow = math.ceil(len(items) / ncol)
+        fig = new_figure((max(3.4 * ncol + 0.4, 4.6), 2.9 * nrow + 1.1), dpi)
+        axes = fig.subplots(nrow, ncol, squeeze=False, sharey=True)
+        xs_all = [g["parameters"][xkey] for g in groups]
+        categorical = any(v is None for v in xs_all)
+        labels = list(dict.fromkeys(_fmt_value(v) for v in xs_all))
+        for ax, (combo, gs) in zip(axes.ravel(), items, strict=False):
+            xv = np.array([labels.index(_fmt_value(g["parameters"][xkey])) if categorical
+                           else g["parameters"][xkey] for g in gs], dtype=float)
+            order = np.argsort(xv, kind="stable")
+            xv = xv[order]
+            gs = [gs[i] for i in order]
+            for c in cats:
+                f = [g["fractions"][c] for g in gs]
+                y = np.array([np.nan if v["fraction"] is None else v["fraction"] for v in f])
+                lo = np.array([np.nan if v["low"] is None else v["low"] for v in f])
+                hi = np.array([np.nan if v["high"] is None else v["high"] for v in f])
+                st = outcome_style(c)
+                ax.plot(xv, y, color=st.colour, ls=st.dash, marker=st.marker, ms=4,
+                        mec="#1a1a1a", mew=0.5, lw=1.4, label=outcome_label(c))
+                ax.fill_between(xv, lo, hi, color=st.colour, alpha=0.18, lw=0)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xlabel(parameter_label(xkey))
+            if categorical:
+                ax.set_xticks(range(len(labels)),
+                              [parameter_value_text(xkey, None) if t == "none" else t
+                               for t in labels])
+            n = sum(g["n"] for g in gs)
+            title = ", ".join(f"{parameter_symbol(k)} = {parameter_value_text(k, v)}"
+                              for k, v in zip(others, combo, strict=True))
+            ax.set_title(f"{title} (n = {n})" if title else f"n = {n}", fontsize=8.5)
+            ax.grid(alpha=0.3, lw=0.5)
+        for ax in axes.ravel()[len(items):]:
+            ax.set_visible(False)
+        for row in axes:
+            row[0].set_ylabel("fraction of runs\n(band: 95 % Wilson interval)")
+        handles, names = axes[0, 0].get_legend_handles_labels()
+        fit_legend(fig, handles, names, loc="outside lower center", frameon=False,
+                   handlelength=3.0)
+        fig.suptitle(doc["study"], fontsize=9.5)
+        save_figure(fig, path, fmt, dpi, "--png")

@@ -14,6 +14,11 @@ refused unless ``--allow-long`` is given; long ones draw a progress bar on stder
                  "exact": true}]}
 
 Without ``--json``: one line per branch (where it starts and ends, and why) and per event.
+
+``--out FILE`` (alias ``--png``) also writes the plot (:mod:`app.cli.trace_figure`): the
+critical points' x and y against the key, by kind, with the events marked and labelled, in
+the format of the suffix (.png, .pdf, .svg; checked before any work) at ``--dpi`` (default
+300, print); the ``--json`` document then has ``"plot"``: FILE.
 """
 
 from __future__ import annotations
@@ -21,10 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from app.cli.common import MAX_TRACE_WORK, Progress, UsageError, check_cost, load_cli_scene
+from app.cli.plot_files import PRINT_DPI, check_size, plot_path, require_matplotlib
+from app.cli.trace_figure import trace_title, write_trace_plot
 from qhcore.continuation import Trace, trace_critical_points, trace_to_json
-from qhcore.scene import SceneError
+from qhcore.scene import Scene, SceneError
 
 MAX_STEPS = 10_000
 """Most grid steps a trace may take (each is a full critical-point search)."""
@@ -47,7 +55,24 @@ def steps_number(text: str) -> int:
 
 def run_trace(args: argparse.Namespace) -> int:
     """Run ``trace`` for parsed ``args`` (``.scene``, ``.param``, ``.range``, ``.steps``,
-    ``.search_every``, ``.json``); exit status."""
+    ``.search_every``, ``.json``, ``.out``, ``.dpi``); exit status."""
+    scene, trace, plot = write_trace_file(args)
+    if args.json:
+        doc = trace_to_json(trace)
+        if plot is not None:
+            doc["plot"] = str(plot)
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    _table(scene.name, trace)
+    if plot is not None:
+        sys.stdout.write(f"plot: {plot}\n")
+    return 0
+
+
+def write_trace_file(args: argparse.Namespace) -> tuple[Scene, Trace, Path | None]:
+    """The trace of parsed ``args``, and its plot written to ``args.out`` if given (checked
+    before any work): ``(scene, trace, plot path or None)``."""
     scene = load_cli_scene(args.scene)
     lo, hi = args.range
     if lo == hi:
@@ -55,6 +80,12 @@ def run_trace(args: argparse.Namespace) -> int:
     work = args.steps * (len(scene.obstacles) + 1)
     check_cost("--steps", f"{args.steps} steps x {len(scene.obstacles) + 1} (obstacles + 1) "
                f"is {work}", work, MAX_TRACE_WORK, getattr(args, "allow_long", False))
+    plot = None
+    dpi = getattr(args, "dpi", PRINT_DPI)
+    if getattr(args, "out", None):
+        plot = plot_path("--out", args.out)
+        require_matplotlib("trace --out")
+        check_size(None, dpi)
     bar = Progress(sys.stderr, "trace") if work >= PROGRESS_MIN_WORK else None
     try:
         trace = trace_critical_points(
@@ -65,12 +96,9 @@ def run_trace(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     if bar is not None:
         bar(1.0)
-    if args.json:
-        json.dump(trace_to_json(trace), sys.stdout)
-        sys.stdout.write("\n")
-        return 0
-    _table(scene.name, trace)
-    return 0
+    if plot is not None:
+        write_trace_plot(*plot, trace, title=trace_title(scene.name, trace), dpi=dpi)
+    return scene, trace, None if plot is None else plot[0]
 
 
 def _table(name: str, trace: Trace) -> None:
