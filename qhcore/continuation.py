@@ -55,6 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 from qhcore import critical as qc
 from qhcore.field import CompiledField, compile_field, jacobian, velocity
 from qhcore.scene import Scene, SceneError, parse_scene
+from qhcore.types import Bounds
 
 __all__ = [
     "END_REASONS",
@@ -71,8 +72,6 @@ __all__ = [
 Reason = Literal["range", "event", "bounds", "singular", "lost"]
 END_REASONS: tuple[Reason, ...] = ("range", "event", "bounds", "singular", "lost")
 """Every value :attr:`Branch.starts` and :attr:`Branch.ends` can take."""
-
-Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 _FIELD_ROOTS = ("field", "goal", "obstacles", "human")
 """The scene tables whose keys change the field."""

@@ -75,6 +75,7 @@ from qhcore.field import (
     singular_points,
     velocity,
 )
+from qhcore.types import Bounds
 
 __all__ = [
     "EXCLUSION",
@@ -101,9 +102,6 @@ KINDS = (
     "degenerate",
 )
 """Every value :attr:`CriticalPoint.kind` can take."""
-
-Bounds = tuple[tuple[float, float], tuple[float, float]]
-
 
 @dataclass(frozen=True, eq=False)
 class CriticalPoint:

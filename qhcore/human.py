@@ -43,10 +43,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from qhcore.field import SETTLE_FRACTION, attraction_speed, human_band, human_speed
 from qhcore.scene import Human
+from qhcore.types import FloatArray
 
 __all__ = [
     "SETTLE_FRACTION",
@@ -60,7 +61,6 @@ __all__ = [
     "walk",
 ]
 
-FloatArray = NDArray[np.float64]
 # SETTLE_FRACTION (how far inside the band, a fraction of its width, the attraction and the
 # source end) and the radial speed f(r) are :mod:`qhcore.field`'s: the displayed field's
 # human term (without + v_human) is the same function.

@@ -67,6 +67,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qhcore.field import surface_distance
 from qhcore.scene import Robot
+from qhcore.types import FloatArray
 
 __all__ = [
     "BODY_WIDTH_FRACTION",
@@ -110,7 +111,6 @@ REVERSE_ON_COS = -0.25
 REVERSE_OFF_COS = -0.05
 """... and drives forward again once it rises above this (about 93 deg): hysteresis."""
 
-FloatArray = NDArray[np.float64]
 
 
 def wrap_angle(a: ArrayLike) -> FloatArray:

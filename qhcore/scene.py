@@ -39,6 +39,8 @@ from pydantic import (
     model_validator,
 )
 
+from qhcore.types import Bounds
+
 __all__ = [
     "LIMITS",
     "MAX_ASPECT",
@@ -361,7 +363,7 @@ class LessonStep(_Frozen):
     """Play the simulation from where it is (True) or pause it (False)."""
 
 
-def bounds_problem(bounds: tuple[tuple[float, float], tuple[float, float]]) -> str:
+def bounds_problem(bounds: Bounds) -> str:
     """Why ``((xmin, ymin), (xmax, ymax))`` is outside the limits, or ``""``.
 
     >>> bounds_problem(((0, 0), (300, 3)))
@@ -391,7 +393,7 @@ def bounds_problem(bounds: tuple[tuple[float, float], tuple[float, float]]) -> s
     return ""
 
 
-def _pair(bounds: tuple[tuple[float, float], tuple[float, float]]) -> str:
+def _pair(bounds: Bounds) -> str:
     (x0, y0), (x1, y1) = bounds
     return f"[[{x0:g}, {y0:g}], [{x1:g}, {y1:g}]]"
 

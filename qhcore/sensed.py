@@ -87,6 +87,7 @@ from qhcore import robots as rb
 from qhcore.critical import KINDS, CriticalPoint, classify_many
 from qhcore.field import grid_points, human_band, inside_obstacles, velocity
 from qhcore.sim import World
+from qhcore.types import ComplexArray, FloatArray
 
 __all__ = [
     "THIN_FADE_FRACTION",
@@ -97,8 +98,6 @@ __all__ = [
 
 THIN_FADE_FRACTION = 1e-3
 """A hard cut-off is analysed as a fade of this fraction of the range."""
-FloatArray = NDArray[np.float64]
-ComplexArray = NDArray[np.complex128]
 _CORRECTOR_ITERATIONS = 10
 """Newton iterations of one continuation step of :meth:`SensedField.goal_node`."""
 _DENSE_PAIRS = 2048

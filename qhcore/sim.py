@@ -80,6 +80,7 @@ from qhcore import robots as rb
 from qhcore.critical import KINDS
 from qhcore.field import CompiledField, compile_field, velocity
 from qhcore.scene import Scene
+from qhcore.types import Bounds, FloatArray
 
 __all__ = [
     "COLLISION",
@@ -121,9 +122,6 @@ STOP_SPEED_FRACTION = 0.01
 STUCK_TIME = 2.0
 """Seconds of being stopped away from the goal that make a robot 'stuck'."""
 
-FloatArray = NDArray[np.float64]
-
-
 @dataclass(frozen=True, eq=False)
 class World:
     """Everything constant during a step: the field, the robot's and the human's models.
@@ -134,7 +132,7 @@ class World:
 
     field: CompiledField
     """Obstacles and (for goal runs) the goal; in human runs the goal term is left out."""
-    bounds: tuple[tuple[float, float], tuple[float, float]]
+    bounds: Bounds
     model: Literal["holonomic", "car"] = "holonomic"
     max_speed: float = 1.0
     """units/s."""

@@ -51,6 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qhcore.field import CompiledField, GridSample, grid_points, inside_obstacles, velocity
+from qhcore.types import Bounds
 
 __all__ = [
     "STOP_REASONS",
@@ -62,7 +63,6 @@ __all__ = [
     "trace_streamlines",
 ]
 
-Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 STOP_REASONS = ("free", "obstacle", "goal", "bounds", "stagnation", "max_steps")
 """Names of the codes in :attr:`Streamlines.reason` (``STOP_REASONS[code]``)."""

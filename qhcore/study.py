@@ -64,7 +64,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -88,6 +88,7 @@ from qhcore.scene import (
     scene_to_dict,
     shipped_dir,
 )
+from qhcore.types import FloatArray, IntArray
 
 __all__ = [
     "CATEGORIES",
@@ -141,10 +142,6 @@ _CHECK_EVERY = 25
 """Steps between drop-outs of finished robots in :func:`run_task`."""
 _PLACE_TRIES = 2000
 """Random draws per obstacle before a family scene is drawn again from scratch."""
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-
 
 class StudyError(SceneError):
     """A study that cannot be run; ``str(err)`` is one line: ``source: key: problem``."""
