@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import tomllib
 from importlib import resources
 from importlib.resources.abc import Traversable
@@ -33,12 +32,22 @@ from typing import Annotated, Any, Literal
 from pydantic import (
     AfterValidator,
     BaseModel,
-    ConfigDict,
     Field,
     ValidationError,
     model_validator,
 )
 
+from qhcore._models import (
+    MAX_MAGNITUDE,
+    Finite,
+    Frozen,
+    NonNegative,
+    Positive,
+    Vec2,
+    finite,
+    one_line,
+    shown,
+)
 from qhcore.types import Bounds
 
 __all__ = [
@@ -98,6 +107,7 @@ class SceneError(ValueError):
 # -- limits -------------------------------------------------------------------------------
 # What a scene may ask for, refused with a one-line SceneError before any expensive work
 # (README, "Limits", lists them with their reasons; the JSON Schema carries them too).
+# MAX_MAGNITUDE (the largest |value| of any number) is qhcore._models'.
 
 MAX_FILE_BYTES = 1 << 20
 """Largest scene file, bytes (1 MiB): an upload or a file is refused unread beyond it."""
@@ -109,9 +119,6 @@ MAX_LESSON_STEPS = 50
 """Most steps a lesson may have."""
 MAX_DESCRIPTION = 20_000
 """Longest description, characters (the panel renders it as markdown on every load)."""
-MAX_MAGNITUDE = 1e9
-"""Largest |value| a scene number may have: beyond it products in the field (q / r^2 near
-a centre, the Jacobian's squares) could overflow, so such input is refused up front."""
 MIN_SIDE = 1e-3
 """Shortest side of the bounds, units: lengths of a scene scale with it (goal.k is
 1/units^2), and below 1e-3 they would run into MAX_MAGNITUDE and the absolute floors
@@ -146,28 +153,7 @@ LIMITS: dict[str, float] = {
 """Every scene limit by name (the JSON Schema's ``x-limits``)."""
 
 
-def _finite(x: float) -> float:
-    if not math.isfinite(x):
-        raise ValueError("must be a finite number")
-    if abs(x) > MAX_MAGNITUDE:
-        raise ValueError(f"{x:g} is out of range (|value| <= {MAX_MAGNITUDE:g})")
-    return x
-
-
-Finite = Annotated[float, AfterValidator(_finite)]
-Positive = Annotated[float, Field(gt=0), AfterValidator(_finite)]
-NonNegative = Annotated[float, Field(ge=0), AfterValidator(_finite)]
-Vec2 = tuple[Finite, Finite]
-"""A point ``(x, y)`` in scene units."""
-
-
-class _Frozen(BaseModel):
-    model_config = ConfigDict(
-        frozen=True, extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True
-    )
-
-
-class FieldParams(_Frozen):
+class FieldParams(Frozen):
     """Global field parameters (eq. 1 and the vortex gain of eq. 2-4)."""
 
     k_t: Finite = 0.0
@@ -178,7 +164,7 @@ class FieldParams(_Frozen):
     """Direction a of the uniform flow, degrees counter-clockwise from +x."""
 
 
-class Goal(_Frozen):
+class Goal(Frozen):
     """The goal sink: harmonic (eq. 3/4) or quasi-harmonic (eq. 5)."""
 
     position: Vec2
@@ -191,7 +177,7 @@ class Goal(_Frozen):
     """Arrival radius, units: inside it the robot has reached the goal."""
 
 
-class Obstacle(_Frozen):
+class Obstacle(Frozen):
     """A source (eq. 2, ``q``) with a vortex (eq. 2, ``k_t * circulation``) at its centre."""
 
     position: Vec2
@@ -204,7 +190,7 @@ class Obstacle(_Frozen):
     shape: Literal["circle", "square"] = "circle"
 
 
-class Robot(_Frozen):
+class Robot(Frozen):
     """The robot. Car parameters (eq. 6, 7) are required when ``model == "car"``."""
 
     model: Literal["holonomic", "car"] = "holonomic"
@@ -273,7 +259,7 @@ class Robot(_Frozen):
         return math.radians(self.max_steer_deg)
 
 
-class Human(_Frozen):
+class Human(Frozen):
     """The walking human: a goal beyond follow_distance, an obstacle inside safety_distance."""
 
     position: Vec2
@@ -307,14 +293,14 @@ class Human(_Frozen):
         return self
 
 
-class Simulation(_Frozen):
+class Simulation(Frozen):
     """Defaults for ``qh-sandbox simulate`` (the command line overrides them)."""
 
     duration: Positive = 30.0
     """Simulated time, s."""
     dt: Annotated[float, Field(ge=MIN_DT, description=(
         f"Fixed step, s (at least {MIN_DT:g}; duration / dt at most {MAX_SIM_STEPS:.0e} "
-        "steps).")), AfterValidator(_finite)] = 0.01
+        "steps).")), AfterValidator(finite)] = 0.01
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     """Seed of the sensor-noise generator (``robot.sensor_noise``); ``--seed`` overrides it."""
 
@@ -327,14 +313,14 @@ class Simulation(_Frozen):
         return self
 
 
-class CameraPose(_Frozen):
+class CameraPose(Frozen):
     """A camera pose for a lesson step, scene units (z up)."""
 
     position: tuple[Finite, Finite, Finite]
     look_at: tuple[Finite, Finite, Finite]
 
 
-class LessonStep(_Frozen):
+class LessonStep(Frozen):
     """One step of a lesson: what to say, and what the sandbox sets when the step opens.
 
     Every key but ``title`` is optional; what a step does not set stays as it was."""
@@ -398,7 +384,7 @@ def _pair(bounds: Bounds) -> str:
     return f"[[{x0:g}, {y0:g}], [{x1:g}, {y1:g}]]"
 
 
-class Scene(_Frozen):
+class Scene(Frozen):
     """One scene file. ``bounds`` is ``((xmin, ymin), (xmax, ymax))`` in scene units."""
 
     name: Annotated[str, Field(min_length=1, max_length=200)]
@@ -478,7 +464,7 @@ def _revalidate(model: Any, update: dict[str, Any]) -> Any:
     try:
         return type(model).model_validate(data)
     except ValidationError as err:
-        raise SceneError(_one_line(err, "<edit>")) from None
+        raise SceneError(one_line(err, "<edit>", _SCENE_KEYS)) from None
 
 
 def _inside(ob: Obstacle, p: tuple[float, float], margin: float = 0.0) -> bool:
@@ -490,55 +476,10 @@ def _inside(ob: Obstacle, p: tuple[float, float], margin: float = 0.0) -> bool:
     return math.hypot(dx, dy) < r
 
 
-def _shown(text: str, limit: int = 60) -> str:
-    r"""A key or value from a file as it may appear in a one-line message: control
-    characters escaped (a newline would break the line), at most ``limit`` characters.
-
-    >>> print(_shown("a\nb"), _shown("x" * 100)[-5:])
-    a\nb xx...
-    """
-    if not text.isprintable():
-        text = text.encode("unicode_escape").decode("ascii")
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _loc(loc: tuple[int | str, ...]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + _shown(str(part))
-    return out
-
-
 _SCENE_KEYS = frozenset(name for model in (Scene, FieldParams, Goal, Obstacle, Robot, Human,
                                            Simulation, LessonStep, CameraPose)
                         for name in model.model_fields)
 """Every key a scene file can have, at any depth."""
-
-
-def _one_line(err: ValidationError, source: str) -> str:
-    first = err.errors()[0]
-    # pydantic puts tags of union arms and validators into loc ("function-after[...]",
-    # "float", "none", class names); keep only the scene's own keys and list indices (and
-    # an unknown key, which is the problem).
-    raw = first["loc"]
-    loc = tuple(p for n, p in enumerate(raw) if isinstance(p, int) or p in _SCENE_KEYS or (
-        first["type"] == "extra_forbidden" and n == len(raw) - 1))
-    msg = first["msg"]
-    if first["type"] == "extra_forbidden":
-        msg = "unknown key"
-    elif msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
-    key = _loc(loc)
-    inner = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
-    if first["type"] == "value_error" and inner:
-        # A model validator names its own key as "key: problem".
-        key = f"{key}.{inner.group(1)}" if key else inner.group(1)
-        msg = inner.group(2)
-    more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
-    return f"{source}: {key or '<scene>'}: {_shown(msg, 300)}{more}"
 
 
 def parse_scene(data: Any, source: str = "<scene>") -> Scene:
@@ -549,7 +490,7 @@ def parse_scene(data: Any, source: str = "<scene>") -> Scene:
     try:
         return Scene.model_validate(data)
     except ValidationError as err:
-        raise SceneError(_one_line(err, source)) from None
+        raise SceneError(one_line(err, source, _SCENE_KEYS)) from None
 
 
 def _check_counts(data: dict[str, Any], source: str) -> None:
@@ -585,7 +526,7 @@ def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: st
         # Python refuses integers of more than 4300 digits (int_max_str_digits) while
         # decoding: a number no scene needs.
         raise SceneError(f"{source}: <file>: a number in it is too long "
-                         f"({_shown(str(err), 80)})") from None
+                         f"({shown(str(err), 80)})") from None
     return parse_scene(data, source)
 
 
@@ -594,21 +535,21 @@ def load_scene(path: str | Path | Traversable, shown_as: str | None = None) -> S
     :func:`shipped_dir`); errors name it ``shown_as`` (default: the path as given; shipped
     files are named ``static_scenes/NAME``, never where the package keeps them)."""
     path = Path(path) if isinstance(path, str) else path
-    shown = _shown(str(path) if shown_as is None else shown_as, 120)  # (a file name can
+    name = shown(str(path) if shown_as is None else shown_as, 120)  # (a file name can
     # hold newlines and be 4 kB long)
     suffix = Path(path.name).suffix.lower()
     if suffix not in (".toml", ".json"):
-        raise SceneError(f"{shown}: <file>: expected a .toml or .json scene file")
+        raise SceneError(f"{name}: <file>: expected a .toml or .json scene file")
     try:
         with path.open("rb") as fh:
             # read one byte more than allowed: a larger file is refused without reading it all
             text = fh.read(MAX_FILE_BYTES + 1)
     except (OSError, ValueError) as err:  # (ValueError: a NUL in the name)
-        raise SceneError(f"{shown}: <file>: {getattr(err, 'strerror', None) or err}") from None
+        raise SceneError(f"{name}: <file>: {getattr(err, 'strerror', None) or err}") from None
     if len(text) > MAX_FILE_BYTES:
-        raise SceneError(f"{shown}: <file>: over the {MAX_FILE_BYTES / 2**20:g} MiB limit for "
+        raise SceneError(f"{name}: <file>: over the {MAX_FILE_BYTES / 2**20:g} MiB limit for "
                          "scene files")
-    return parse_scene_text(text, "toml" if suffix == ".toml" else "json", shown)
+    return parse_scene_text(text, "toml" if suffix == ".toml" else "json", name)
 
 
 def scene_to_dict(scene: Scene) -> dict[str, Any]:
@@ -638,7 +579,7 @@ def load_static_scene(stem: str, directory: Path | Traversable | None = None) ->
     for item in list_static_scenes(directory):
         if Path(item.name).stem == stem:
             return load_scene(item, f"static_scenes/{item.name}")
-    raise SceneError(f"{_shown(stem, 120)}: <file>: no shipped scene has this name")
+    raise SceneError(f"{shown(stem, 120)}: <file>: no shipped scene has this name")
 
 
 def _is_scene_file(name: str) -> bool:
@@ -685,7 +626,7 @@ def resolve_scene(name_or_path: str, directory: Path | Traversable | None = None
         if Path(candidate.name).stem == name_or_path or candidate.name == name_or_path:
             return load_scene(candidate, f"static_scenes/{candidate.name}")
     names = ", ".join(Path(p.name).stem for p in shipped)
-    raise SceneError(f"{_shown(name_or_path, 120)}: <file>: no such scene file or static scene "
+    raise SceneError(f"{shown(name_or_path, 120)}: <file>: no such scene file or static scene "
                      f"({names})")
 
 

@@ -67,9 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import (
     AfterValidator,
-    BaseModel,
     BeforeValidator,
-    ConfigDict,
     Field,
     ValidationError,
     WithJsonSchema,
@@ -78,9 +76,9 @@ from pydantic import (
 from scipy.special import ndtri
 
 from qhcore import sim
+from qhcore._models import Finite, Frozen, NonNegative, Positive, Vec2, finite, one_line
 from qhcore.field import surface_distance
 from qhcore.scene import (
-    MAX_MAGNITUDE,
     Scene,
     SceneError,
     parse_scene,
@@ -147,20 +145,6 @@ class StudyError(SceneError):
     """A study that cannot be run; ``str(err)`` is one line: ``source: key: problem``."""
 
 
-def _finite(x: float) -> float:
-    if not math.isfinite(x):
-        raise ValueError("must be a finite number")
-    if abs(x) > MAX_MAGNITUDE:
-        raise ValueError(f"{x:g} is out of range (|value| <= {MAX_MAGNITUDE:g})")
-    return x
-
-
-Finite = Annotated[float, AfterValidator(_finite)]
-Positive = Annotated[float, Field(gt=0), AfterValidator(_finite)]
-NonNegative = Annotated[float, Field(ge=0), AfterValidator(_finite)]
-Vec2 = tuple[Finite, Finite]
-
-
 def _box(b: tuple[Vec2, Vec2]) -> tuple[Vec2, Vec2]:
     (x0, y0), (x1, y1) = b
     if x0 > x1 or y0 > y1:
@@ -211,7 +195,7 @@ def _values(v: Any) -> list[float | None]:
             raise ValueError("a range's start and stop must be numbers")
         if not isinstance(num, int) or isinstance(num, bool) or not 1 <= num <= _MAX_VALUES:
             raise ValueError(f"a range's num must be an integer from 1 to {_MAX_VALUES}")
-        vals = np.linspace(_finite(float(start)), _finite(float(stop)), num)
+        vals = np.linspace(finite(float(start)), finite(float(stop)), num)
         return [float(f"{x:.12g}") for x in vals]  # 0.6 rather than 0.6000000000000001
     items = v if isinstance(v, list | tuple) else [v]
     if not items:
@@ -223,7 +207,7 @@ def _values(v: Any) -> list[float | None]:
         if isinstance(x, str) and x.lower() == "none":
             out.append(None)
         elif isinstance(x, int | float) and not isinstance(x, bool):
-            out.append(_finite(float(x)))
+            out.append(finite(float(x)))
         else:
             raise ValueError(f"{x!r} is not a number or \"none\"")
     if len(set(out)) != len(out):
@@ -254,13 +238,7 @@ def _paths(v: dict[str, list[float | None]]) -> dict[str, list[float | None]]:
     return v
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(
-        frozen=True, extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True
-    )
-
-
-class Family(_Frozen):
+class Family(Frozen):
     """Random obstacle fields: ``scenes`` scenes drawn from the study seed, each the
     ``base`` scene (goal, robot, field, bounds) with its obstacles replaced."""
 
@@ -301,13 +279,13 @@ class Family(_Frozen):
         return self
 
 
-class SceneStart(_Frozen):
+class SceneStart(Frozen):
     """One start per scene: the scene's robot position."""
 
     kind: Literal["scene"] = "scene"
 
 
-class GridStarts(_Frozen):
+class GridStarts(Frozen):
     """An ``nx x ny`` grid of starts over ``region`` (a single row/column sits mid-region)."""
 
     kind: Literal["grid"]
@@ -317,7 +295,7 @@ class GridStarts(_Frozen):
     ny: Annotated[int, Field(ge=1, le=10_000)]
 
 
-class RandomStarts(_Frozen):
+class RandomStarts(Frozen):
     """``count`` starts drawn uniformly over ``region``, different in each scene."""
 
     kind: Literal["random"]
@@ -326,7 +304,7 @@ class RandomStarts(_Frozen):
     count: Annotated[int, Field(ge=1, le=1_000_000)]
 
 
-class PointStarts(_Frozen):
+class PointStarts(Frozen):
     """Starts given one by one."""
 
     kind: Literal["points"]
@@ -337,7 +315,7 @@ Starts = Annotated[SceneStart | GridStarts | RandomStarts | PointStarts,
                    Field(discriminator="kind")]
 
 
-class Study(_Frozen):
+class Study(Frozen):
     """One study file. Exactly one of ``scene`` and ``family`` names the scenes."""
 
     name: Annotated[str, Field(min_length=1)]
@@ -349,7 +327,7 @@ class Study(_Frozen):
     """Static scene name or path (relative to the study file); it must have a [robot]."""
     family: Family | None = None
     parameters: Annotated[dict[str, ParameterValues], AfterValidator(_paths), Field(
-        json_schema_extra={"propertyNames": {"pattern": _PATH.pattern}})] = {}
+        json_schema_extra={"propertyNames": {"pattern": _PATH.pattern}})] = {}  # noqa: RUF012
     """Dotted scene key -> values; the study runs their Cartesian product (file order, the
     last key varying fastest). The first key is the plot's x axis."""
     starts: Starts = SceneStart()
@@ -375,31 +353,6 @@ _STUDY_KEYS = frozenset(name for model in (Study, Family, SceneStart, GridStarts
                                            PointStarts) for name in model.model_fields)
 
 
-def _one_line(err: ValidationError, source: str) -> str:
-    first = err.errors()[0]
-    raw = first["loc"]
-    parts: list[str] = []
-    for n, p in enumerate(raw):
-        if isinstance(p, int):
-            parts.append(f"[{p}]")
-        elif (p in _STUDY_KEYS or (n == 1 and raw[0] == "parameters")
-              or (first["type"] == "extra_forbidden" and n == len(raw) - 1)):
-            parts.append(("." if parts else "") + str(p))
-    key = "".join(parts)
-    msg = first["msg"]
-    if first["type"] == "extra_forbidden":
-        msg = "unknown key"
-    elif msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
-    inner = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
-    if first["type"] == "value_error" and inner:
-        # A model validator names its own key as "key: problem".
-        key = f"{key}.{inner.group(1)}" if key else inner.group(1)
-        msg = inner.group(2)
-    more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
-    return f"{source}: {key or '<study>'}: {msg}{more}"
-
-
 def parse_study(data: Any, source: str = "<study>") -> Study:
     """Validate a decoded TOML/JSON study; raise :class:`StudyError` in one line."""
     if not isinstance(data, dict):
@@ -407,7 +360,8 @@ def parse_study(data: Any, source: str = "<study>") -> Study:
     try:
         return Study.model_validate(data)
     except ValidationError as err:
-        raise StudyError(_one_line(err, source)) from None
+        raise StudyError(one_line(err, source, _STUDY_KEYS, whole="<study>",
+                                  named=frozenset({"parameters"}))) from None
 
 
 def load_study(path: str | Path | Traversable, shown_as: str | None = None) -> Study:
