@@ -79,6 +79,17 @@ from qhcore import human as hm
 from qhcore import robots as rb
 from qhcore.critical import KINDS
 from qhcore.field import CompiledField, compile_field, velocity
+from qhcore.outcomes import (
+    COLLISION,
+    OUTCOMES,
+    REACHED_GOAL,
+    RUNNING,
+    STATUS_NAMES,
+    STUCK,
+    STUCK_KINDS,
+    TIMEOUT,
+    StuckKind,
+)
 from qhcore.scene import Scene
 from qhcore.types import Bounds, FloatArray
 
@@ -114,9 +125,9 @@ __all__ = [
     "summary",
 ]
 
-RUNNING, REACHED_GOAL, STUCK, COLLISION, TIMEOUT = 0, 1, 2, 3, 4
-STATUS_NAMES = ("running", "reached_goal", "stuck", "collision", "timeout")
-OUTCOME_NAMES = STATUS_NAMES[1:]
+OUTCOME_NAMES = OUTCOMES
+"""Every outcome (:data:`qhcore.outcomes.OUTCOMES`; :data:`STATUS_NAMES` is "running" and
+these, by their codes :data:`RUNNING` ... :data:`TIMEOUT`)."""
 STOP_SPEED_FRACTION = 0.01
 """'Stopped' means slower than this fraction of max_speed."""
 STUCK_TIME = 2.0
@@ -742,7 +753,7 @@ def basin_map(world: World, resolution: int, duration: float, dt: float,
                        time=otime.reshape(resolution, resolution))
 
 
-STUCK_KIND_NAMES: tuple[str | None, ...] = (None, "saddle", "trap", "short_of_goal")
+STUCK_KIND_NAMES: tuple[StuckKind | None, ...] = (None, *STUCK_KINDS)
 """Names of :attr:`StuckKinds.code` (0: not stuck, or no equilibrium found)."""
 NOT_STUCK, STUCK_SADDLE, STUCK_TRAP, STUCK_SHORT = 0, 1, 2, 3
 
@@ -758,7 +769,7 @@ class StuckKinds:
     goal_miss: FloatArray
     """(M,) that zero's distance from the goal, units (nan if none, or in human runs)."""
 
-    def names(self) -> list[str | None]:
+    def names(self) -> list[StuckKind | None]:
         return [STUCK_KIND_NAMES[c] for c in self.code.tolist()]
 
 

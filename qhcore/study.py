@@ -78,6 +78,7 @@ from scipy.special import ndtri
 from qhcore import sim
 from qhcore._models import Finite, Frozen, NonNegative, Positive, Vec2, finite, one_line
 from qhcore.field import surface_distance
+from qhcore.outcomes import OUTCOMES, STUCK_KINDS, StuckKind
 from qhcore.scene import (
     Scene,
     SceneError,
@@ -123,10 +124,10 @@ PLAN_FORMAT = 1
 """Bumped when the expansion of a study into tasks or the table's columns change: part
 files written under another format are not mixed with new ones (see the study hash)."""
 
-CATEGORIES = ("reached_goal", "stuck", "collision", "timeout")
-"""Outcome categories of the summary (``stuck:KIND`` ones join once stuck_kind is filled)."""
-STUCK_KINDS = ("saddle", "trap", "short_of_goal")
-"""What :func:`stuck_kinds` may say about a stuck robot (the sim's classifier's names)."""
+CATEGORIES = OUTCOMES
+"""Outcome categories of the summary (:data:`qhcore.outcomes.OUTCOMES`; ``stuck:KIND``
+ones join once stuck_kind is filled). What :func:`stuck_kinds` may say about a stuck robot
+is one of :data:`qhcore.outcomes.STUCK_KINDS`."""
 
 # Streams of SeedSequence([seed, stream, ...]): one per kind of random draw.
 _STREAM_FAMILY, _STREAM_STARTS, _STREAM_RUN = 1, 2, 3
@@ -814,7 +815,8 @@ def noise_seed(seed: int, scene_id: int) -> int:
                & np.uint64(2**63 - 1))
 
 
-def stuck_kinds(world: sim.World, state: sim.SimState) -> tuple[list[str | None], FloatArray]:
+def stuck_kinds(world: sim.World, state: sim.SimState
+                ) -> tuple[list[StuckKind | None], FloatArray]:
     """Why each robot of ``state`` (all stuck, at the moment they are dropped) is stuck:
     one of :data:`STUCK_KINDS` (None when no equilibrium is found), and the goal miss of
     the short-of-goal ones (nan otherwise); :func:`qhcore.sim.stuck_kinds`."""
@@ -846,7 +848,7 @@ def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
     otime = state.outcome_time.copy()
     clear = state.min_clearance.copy()
     final = state.position.copy()
-    kinds: list[str | None] = [None] * m
+    kinds: list[StuckKind | None] = [None] * m
     goal_miss = np.full(m, np.nan)
     active = np.flatnonzero(outcome == sim.RUNNING)
     state = sim.select(state, active)
@@ -961,13 +963,13 @@ def summarize(keys: Sequence[str], points: Sequence[Sequence[float | None]],
     kind_arr = np.asarray(list(stuck_kind), dtype=object)
     found = sorted({k for k in kind_arr.tolist() if k is not None},
                    key=lambda k: (STUCK_KINDS.index(k) if k in STUCK_KINDS else 99, k))
-    categories = ["reached_goal", "stuck", *(f"stuck:{k}" for k in found), "collision",
-                  "timeout"]
+    categories: list[str] = [c for o in OUTCOMES
+                  for c in (o, *(f"stuck:{k}" for k in found if o == "stuck"))]
     groups = []
     for i, values in enumerate(points):
         sel = pid == i
         n = int(sel.sum())
-        counts = {c: int((out_arr[sel] == c).sum()) for c in CATEGORIES}
+        counts: dict[str, int] = {c: int((out_arr[sel] == c).sum()) for c in CATEGORIES}
         for k in found:
             counts[f"stuck:{k}"] = int(((out_arr[sel] == "stuck") & (kind_arr[sel] == k)).sum())
         counts = {c: counts[c] for c in categories}
