@@ -3,7 +3,7 @@
 :func:`trace_critical_points` walks the parameter t over a grid of values; between grid
 values each branch (one critical point followed in t) takes predictor-corrector steps:
 a secant predictor through the branch's last two points, then Newton at the new t on the
-analytic Jacobian (``qhcore.critical``'s complex Newton step). A step is kept when Newton
+analytic Jacobian (the complex Newton step of :mod:`qhcore._newton`). A step is kept when Newton
 contracts from the prediction (first correction under a tenth of the local length, each
 next one under half the last) to |v| <= ``tol`` x the local field scale, and the point
 keeps the branch's kind (the sign of det J); otherwise the step halves. A fresh
@@ -46,12 +46,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qhcore import _newton as nw
 from qhcore import critical as qc
 from qhcore.field import CompiledField, compile_field, jacobian, velocity
 from qhcore.scene import Scene, SceneError, parse_scene
@@ -299,44 +300,39 @@ class _Ctx:
     tol: float
     t_span: float
     include_inside: bool
-    holos: dict[float, tuple[CompiledField, qc._Holo]] = field(default_factory=dict)
-    holo0: qc._Holo | None = None
+    holos: dict[float, tuple[CompiledField, nw.Holo]] = field(default_factory=dict)
+    holo0: nw.Holo | None = None
     distinct: bool = True
     events: list[tuple[float, complex, bool]] = field(default_factory=list)
     """Events located so far, (t, z, flat): the second branch meeting there finds it."""
     stepped: list[tuple[float, complex]] = field(default_factory=list)
     """Events located by the steps only (where J jumps): see :func:`_pair_lost`."""
 
-    def at(self, t: float) -> tuple[CompiledField, qc._Holo]:
+    def at(self, t: float) -> tuple[CompiledField, nw.Holo]:
         hit = self.holos.get(t)
         if hit is None:
             f = self.family.field(t)
             (x0, y0), (x1, y1) = self.bounds
             coord = 1.05 * math.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
             hit = (f, self._holo_kt(f, coord) if self.family.path == "field.k_t"
-                   else qc._holo(f, coord))
+                   else nw.holo(f, coord))
             if len(self.holos) > 256:
                 self.holos.clear()
             self.holos[t] = hit
         return hit
 
-    def _holo_kt(self, f: CompiledField, coord: float) -> qc._Holo:
-        """``qc._holo`` for another k_t of the same scene, without its np.unique pass:
-        only the residues q - i k_t c change (distinct centres: the usual case)."""
+    def _holo_kt(self, f: CompiledField, coord: float) -> nw.Holo:
+        """:func:`qhcore._newton.holo` for another k_t of the same scene, without its
+        merging pass (distinct centres: the usual case)."""
         if self.holo0 is None:
-            self.holo0 = qc._holo(f, coord)
+            self.holo0 = nw.holo(f, coord)
             self.distinct = f.n_obstacles == np.unique(f.centres, axis=0).shape[0] if \
                 f.n_obstacles else True
         h0 = self.holo0
         if not self.distinct or h0.z.size != f.n_obstacles + (
                 f.goal is not None and f.goal_model == "harmonic"):
-            return qc._holo(f, coord)
-        a = (f.q - 1j * f.k_t * f.circulation).astype(np.complex128)
-        if h0.z.size > f.n_obstacles:
-            a = np.append(a, -f.k_g + 0j)
-        abs_a = np.abs(a)
-        abs_sing = abs_a if f.human is None else np.append(abs_a, f.human.q)
-        return replace(h0, a=a, abs_a=abs_a, rounding=qc._ROUNDING * coord * abs_sing)
+            return nw.holo(f, coord)
+        return nw.holo_at_k_t(h0, f, coord)
 
     def inside_bounds(self, z: complex) -> bool:
         (x0, y0), (x1, y1) = self.bounds
@@ -377,7 +373,7 @@ def _correct(ctx: _Ctx, t: float, z0: NDArray[np.complex128], sign: NDArray[np.f
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        v, delta, scale, nr, kscale = qc._newton(f, holo, z[idx], with_k=True)
+        v, delta, scale, nr, kscale = nw.newton(f, holo, z[idx], with_k=True)
         assert kscale is not None
         near[idx] = nr
         conv = np.abs(v) <= ctx.tol * scale
@@ -551,7 +547,7 @@ def _fail(ctx: _Ctx, br: _Open, t_fail: float, *, final: bool = True,
     when no fold lies within the step (the caller goes on halving it); ``fold`` keeps the
     fold located on an earlier try of the same step."""
     f, holo = ctx.at(br.t)
-    _, _, _, near, kscale = qc._newton(f, holo, np.array([br.z]), with_k=True)
+    _, _, _, near, kscale = nw.newton(f, holo, np.array([br.z]), with_k=True)
     assert kscale is not None
     if final and _too_near(ctx, 0.5 * float(near[0])):
         return _close(ctx, br, "singular")
@@ -598,7 +594,7 @@ def _local(family: ParameterFamily, x3: NDArray[np.float64]) -> tuple[float, flo
     """(|v| / S, S / K the local length, the distance to the nearest singular point) at
     (x, y, t)."""
     f = family.field(float(x3[2]))
-    v, _, scale, near, kscale = qc._newton(f, qc._holo(f), np.array([complex(x3[0], x3[1])]),
+    v, _, scale, near, kscale = nw.newton(f, nw.holo(f), np.array([complex(x3[0], x3[1])]),
                                            with_k=True)
     assert kscale is not None
     return (float(abs(v[0]) / scale[0]), float(scale[0] / max(kscale[0], 1e-300)),
@@ -659,7 +655,7 @@ def locate_merge(family: ParameterFamily, z: complex, t: float, *, tol: float = 
         jac = jacobian(f, x[:2].reshape(1, 2))[0]
     except (SceneError, np.linalg.LinAlgError):
         return None
-    _, _, _, _, kscale = qc._newton(f, qc._holo(f), np.array([complex(x[0], x[1])]),
+    _, _, _, _, kscale = nw.newton(f, nw.holo(f), np.array([complex(x[0], x[1])]),
                                     with_k=True)
     assert kscale is not None
     if not rel <= 10 * tol or not float(np.abs(jac).max()) <= 1e-6 * float(kscale[0]):

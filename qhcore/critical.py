@@ -63,8 +63,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
-from scipy.sparse.csgraph import connected_components
 
+from qhcore import _newton as nw
 from qhcore.field import (
     CompiledField,
     GridSample,
@@ -178,284 +178,6 @@ def critical_points_to_json(
     return doc
 
 
-# --------------------------------------------------------------------------- evaluation
-
-
-@dataclass(frozen=True, eq=False)
-class _Holo:
-    """The holomorphic terms as complex arrays: w(z) = w0 + sum_m a_m / (z - z_m)."""
-
-    z: NDArray[np.complex128]  # (M,) poles (obstacles, then a harmonic goal)
-    a: NDArray[np.complex128]  # (M,) q_i - i k_t c_i, or -k_g for a harmonic goal
-    w0: complex  # conj(U)
-    abs_a: NDArray[np.float64]  # (M,) |a_m|
-    sing: NDArray[np.complex128]  # (M + 1 with a human,) every singular centre: z, the human
-    rounding: NDArray[np.float64]  # (M [+ 1],) _ROUNDING |residue| |p|max: |a_m|, then q_h
-
-
-def _holo(field: CompiledField, coord: float = 1.0) -> _Holo:
-    """``coord``: the largest |p| Newton visits (the padded bounds' corner), units."""
-    z = field.centres[:, 0] + 1j * field.centres[:, 1]
-    a = field.q - 1j * field.k_t * field.circulation
-    if field.goal is not None and field.goal_model == "harmonic":
-        z = np.append(z, field.goal[0] + 1j * field.goal[1])
-        a = np.append(a, -field.k_g + 0j)
-    a = a.astype(np.complex128)
-    z = z.astype(np.complex128)
-    z, a = _merged_poles(z, a, coord)
-    sing = z if field.human is None else np.append(z, complex(*field.human.position))
-    abs_a = np.abs(a)
-    abs_sing = abs_a if field.human is None else np.append(abs_a, field.human.q)
-    return _Holo(z=z, a=a, w0=complex(field.uniform[0], -field.uniform[1]), abs_a=abs_a,
-                 sing=sing, rounding=_ROUNDING * coord * abs_sing)
-
-
-def _merged_poles(z: NDArray[np.complex128], a: NDArray[np.complex128], coord: float
-                  ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
-    """Poles ``z`` (M,) with residues ``a`` (M,), those closer than :data:`_SAME_CENTRE`
-    x ``coord`` to each other made one pole with the summed residue, and poles whose
-    residues cancel dropped.
-
-    a/0 would poison the closed-form seeds, and two poles a few ulps of ``coord`` apart are
-    one pole to every point Newton visits: their difference from one pole is a dipole,
-    below the tolerance everywhere a point is reported. Left apart, two opposite sources
-    1e-38 apart in no other flow made the whole plane |v| <= tol S."""
-    if z.size < 2:
-        return z, a
-    close = np.abs(z[:, None] - z[None, :]) <= _SAME_CENTRE * coord
-    if np.count_nonzero(close) == z.size:  # only the diagonal: the usual case
-        return z, a
-    n, which = connected_components(close, directed=False)
-    count = np.bincount(which, minlength=n)
-    zm = (np.bincount(which, z.real, n) + 1j * np.bincount(which, z.imag, n)) / count
-    am = np.bincount(which, a.real, n) + 1j * np.bincount(which, a.imag, n)
-    keep = am != 0
-    return zm[keep].astype(np.complex128), am[keep].astype(np.complex128)
-
-
-_SAME_CENTRE = 1e-15
-"""Centres closer than this times the largest coordinate are one centre (a few ulps)."""
-
-_ROUNDING = 1e-4
-"""The scale S gets this times |J| |p|max of the nearest singular term (and |J| |p| of the
-human term): v is known only to about |J| eps |p| (the position's rounding), and a zero a
-few 1e-6 x extent from a centre, or just beyond the human's D_a, must still pass
-|v| <= tol S."""
-
-
-_Terms = tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.complex128],
-               NDArray[np.float64], NDArray[np.float64] | None]
-
-
-def _radial(field: CompiledField, z: NDArray[np.complex128], with_k: bool = False
-            ) -> _Terms | None:
-    """The radial terms (quasi-harmonic goal, human) at z (S,): ``(v, alpha, beta, scale,
-    kscale)`` or None without any. Each is v = -H(r) e round its centre c (e = z - c), with
-    J dz = alpha dz + beta conj(dz): alpha = -(H + r^2 H_s), beta = -H_s e^2 (H_s =
-    dH/d(r^2)), so alpha = -(f / r + f') / 2 and beta = (f / r - f') e^2 / (2 r^2) for the
-    human's v = -f(r) e / r. ``scale`` is the size of the term(s) (|v| parts), ``kscale``
-    (with ``with_k``) the size of their Jacobians, |alpha| + |beta|."""
-    goal = _goal_terms(field, z, with_k) if (
-        field.goal is not None and field.goal_model != "harmonic") else None
-    if field.human is None:
-        return goal
-    human = _human_terms(field, z, with_k)
-    if goal is None:
-        return human
-    v, alpha, beta, scale, kscale = goal
-    v += human[0]
-    alpha += human[1]
-    beta += human[2]
-    scale += human[3]
-    if kscale is not None and human[4] is not None:
-        kscale += human[4]
-    return v, alpha, beta, scale, kscale
-
-
-def _goal_terms(field: CompiledField, z: NDArray[np.complex128], with_k: bool) -> _Terms:
-    """The quasi-harmonic goal's -k_g h(r) e, h = (1 - exp(-k r^2)) / r^2 (see _radial)."""
-    assert field.goal is not None
-    e = z - complex(field.goal[0], field.goal[1])
-    r2 = e.real * e.real
-    r2 += e.imag * e.imag
-    k, kg = field.k, field.k_g
-    s = k * r2
-    em1 = np.expm1(-s)
-    small = s < 1e-3
-    if small.any():
-        r2s = np.where(small, 1.0, r2)
-        h = np.where(small, k * (1 - s / 2 + s * s / 6), -em1 / r2s)
-        hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4),
-                      (2 * k * (em1 + 1) + 2 * em1 / r2s) / r2s)
-    else:
-        h = -em1 / r2
-        hr = em1 / r2
-        hr += k * (em1 + 1)
-        hr *= 2.0 / r2
-    h *= kg  # k_g h
-    v = h * e
-    np.negative(v, out=v)
-    scale = h * np.sqrt(r2)
-    scale += kg * math.sqrt(k)
-    hr *= -0.5 * kg  # -k_g h'
-    alpha = hr * r2
-    alpha -= h
-    beta = hr * e
-    beta *= e
-    kscale = None
-    if with_k:
-        kscale = np.abs(alpha)
-        kscale += np.abs(hr) * r2
-    return v, alpha, beta, scale, kscale
-
-
-def _goal_v_beta(field: CompiledField, z: NDArray[np.complex128]
-                 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
-    """The quasi-harmonic goal's v and beta only (:func:`_goal_terms`), for a few points."""
-    assert field.goal is not None
-    e = z - complex(field.goal[0], field.goal[1])
-    r2 = np.maximum(e.real * e.real + e.imag * e.imag, 1e-300)
-    k, kg = field.k, field.k_g
-    s = k * r2
-    em1 = np.expm1(-s)
-    h = -em1 / r2
-    hr = (2 * k * (em1 + 1) + 2 * em1 / r2) / r2
-    small = s < 1e-3
-    if small.any():
-        h = np.where(small, k * (1 - s / 2 + s * s / 6), h)
-        hr = np.where(small, k * k * (-1 + 2 * s / 3 - s * s / 4), hr)
-    return (-kg * h) * e, ((-0.5 * kg) * hr) * (e * e)
-
-
-def _human_terms(field: CompiledField, z: NDArray[np.complex128], with_k: bool) -> _Terms:
-    """The human's -(f(r) / r) e (see _radial and :func:`qhcore.field.human_speed`)."""
-    t = field.human
-    assert t is not None
-    e = z - complex(*t.position)
-    r = np.maximum(np.abs(e), field.core_radius)
-    # f and f' (:func:`qhcore.field.human_speed_and_slope`) without masks: with
-    # rho = max(r - D_a, 0), s = k_a rho^2 and g = (1 - e^-s) / s, the attraction is
-    # k_h k_a rho g and its slope k_h k_a (2 e^-s - g) (for rho > 0); the source
-    # -q_h max(D_r - r, 0) / (r D_r) and its slope q_h / r^2 (for r < D_r).
-    rho = np.maximum(r - t.outer, 0.0)
-    s = np.maximum(t.k * rho * rho, 1e-300)
-    em1 = np.expm1(-s)
-    g = -em1 / s
-    f = (t.gain * t.k) * rho * g
-    df = (t.gain * t.k) * (2.0 * (em1 + 1.0) - g) * (rho > 0)
-    f -= (t.q / t.inner) * np.maximum(t.inner - r, 0.0) / r
-    df += (t.q / (r * r)) * (r < t.inner)
-    hh = f / r
-    v = -hh * e
-    alpha = -0.5 * (hh + df)
-    beta = (0.5 * (hh - df) / (r * r)) * e * e
-    scale = np.where(r < t.inner, t.q * (1.0 / r + 1.0 / t.inner), np.abs(f))
-    kscale = np.abs(alpha) + np.abs(beta)
-    # Just beyond D_a the attraction is k_h k_a (r - D_a): r - D_a has cancelled digits.
-    scale += _ROUNDING * kscale * (np.abs(z) + abs(complex(*t.position)))
-    if not with_k:
-        kscale = None
-    return v, alpha, beta, scale, kscale
-
-
-def _newton(
-    field: CompiledField, holo: _Holo, z: NDArray[np.complex128], with_k: bool = False
-) -> tuple[NDArray[np.complex128], NDArray[np.complex128], NDArray[np.float64],
-           NDArray[np.float64], NDArray[np.float64] | None]:
-    """Velocity, Newton step, scale and nearest singular distance at z = x + i y (S,).
-
-    Returns ``(v, delta, scale, near, kscale)``: v = v_x + i v_y (S,); delta = -J^{-1} v
-    (S,), zero where J is singular; ``scale`` (S,) is |U| + sum_m |a_m| / |p - z_m| + the
-    radial terms' speeds (the size of the terms that cancel at a stagnation point:
-    convergence is relative to it); ``near`` (S,) is the distance to the nearest singular
-    point; ``kscale`` (S,) (None unless ``with_k``) is sum_m |a_m| / |p - z_m|^2 + the
-    radial terms' |alpha| + |beta|: the size of the terms of J (degeneracy is relative to it).
-
-    J acts on a displacement as J dz = alpha dz + beta conj(dz) (alpha real): the
-    holomorphic part gives beta = conj(w'), each radial term adds its alpha and beta
-    (:func:`_radial`). Then det J = alpha^2 - |beta|^2 and
-    delta = (alpha v - beta conj(v)) / (|beta|^2 - alpha^2).
-    """
-    n = z.shape[0]
-    alpha: NDArray[np.float64] | float = 0.0
-    kscale: NDArray[np.float64] | None = None
-    nearest: NDArray[np.complex128] | None = None
-    m = holo.z.size
-    if holo.sing.size:
-        ds = z[:, None] - holo.sing
-        ad = np.abs(ds)
-        if ad.min() < field.core_radius:
-            tiny = ad < field.core_radius
-            ds[tiny] = field.core_radius
-            ad[tiny] = field.core_radius
-        idx = ad.argmin(axis=1)
-        rows = np.arange(n)
-        near = ad[rows, idx]
-        nearest = ds[rows, idx]
-        rounding = near * near
-        np.divide(holo.rounding[idx], rounding, out=rounding)
-    else:
-        near = np.full(n, np.inf)
-        rounding = None
-    if m:
-        d = ds if m == holo.sing.size else ds[:, :m]
-        adp = ad if m == holo.sing.size else ad[:, :m]
-        inv = 1.0 / d
-        t = holo.a * inv
-        w = t.sum(axis=1)
-        w += holo.w0
-        t *= inv
-        beta = -np.conj(t.sum(axis=1))  # conj(w'), w' = -sum a / (z - z_m)^2
-        if with_k:
-            kscale = (holo.abs_a / (adp * adp)).sum(axis=1)
-        np.divide(holo.abs_a, adp, out=adp)
-        scale = adp.sum(axis=1)
-        scale += abs(holo.w0)
-    else:
-        w = np.full(n, holo.w0, dtype=np.complex128)
-        beta = np.zeros(n, dtype=np.complex128)
-        scale = np.full(n, abs(holo.w0))
-        if with_k:
-            kscale = np.zeros(n)
-    if rounding is not None:
-        scale += rounding
-    v = np.conj(w)
-    rad = _radial(field, z, with_k)
-    if rad is not None:
-        v += rad[0]
-        alpha = rad[1]
-        beta += rad[2]
-        scale += rad[3]
-        if kscale is not None and rad[4] is not None:
-            kscale += rad[4]
-    if nearest is None:
-        det = np.abs(beta)
-        det *= det
-        det -= alpha * alpha  # |beta|^2 - alpha^2 = -det J
-        delta = alpha * v
-        delta -= beta * np.conj(v)
-    else:
-        # Newton on G = conj(p - z_n) v, z_n the nearest singular point: G has the same
-        # zeros but no pole at z_n, so seeds near a body converge quadratically instead of
-        # creeping up on it. dG = a dz + b conj(dz) with a = conj(p - z_n) alpha and
-        # b = v + conj(p - z_n) beta; delta = (conj(a) G - b conj(G)) / (|b|^2 - |a|^2).
-        cn = np.conj(nearest)
-        g = cn * v
-        a = cn * alpha
-        b = cn * beta
-        b += v
-        det = np.abs(b)
-        det *= det
-        det -= np.abs(a) ** 2
-        delta = np.conj(a) * g
-        delta -= b * np.conj(g)
-    ok = np.abs(det) > 1e-300
-    if not ok.all():
-        det = np.where(ok, det, np.inf)
-    delta /= det
-    return v, delta, scale, near, kscale
-
-
 # --------------------------------------------------------------------------- seeding
 
 
@@ -544,7 +266,7 @@ def _singular_seeds(field: CompiledField, cell: float) -> NDArray[np.float64]:
     return np.concatenate(out, axis=0)
 
 
-def _centre_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
+def _centre_seeds(field: CompiledField, holo: nw.Holo, extent: float, cell: float
                   ) -> NDArray[np.complex128]:
     """Closed-form seeds beside every singular centre, however weak its element.
 
@@ -573,11 +295,11 @@ def _centre_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
             t *= inv
             big_b = -t.sum(axis=1)
             if field.goal is not None and field.goal_model != "harmonic":
-                gv, gb = _goal_v_beta(field, zp)
+                gv, gb = nw.goal_v_beta(field, zp)
                 big_w += np.conj(gv)
                 big_b += np.conj(gb)
             if field.human is not None:
-                hv, _, hb, _, _ = _human_terms(field, zp, False)
+                hv, _, hb, _, _ = nw.human_terms(field, zp, False)
                 big_w += np.conj(hv)
                 big_b += np.conj(hb)
             a = holo.a
@@ -596,7 +318,7 @@ def _centre_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
     return np.concatenate(out) if out else np.zeros(0, dtype=np.complex128)
 
 
-def _pair_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
+def _pair_seeds(field: CompiledField, holo: nw.Holo, extent: float, cell: float
                 ) -> NDArray[np.complex128]:
     """Closed-form seeds where two close poles balance each other and the rest.
 
@@ -627,9 +349,9 @@ def _pair_seeds(field: CompiledField, holo: _Holo, extent: float, cell: float
         t[rows, j] = 0.0
         big_w = t.sum(axis=1) + holo.w0
         if field.goal is not None and field.goal_model != "harmonic":
-            big_w += np.conj(_goal_v_beta(field, c)[0])
+            big_w += np.conj(nw.goal_v_beta(field, c)[0])
         if field.human is not None:
-            big_w += np.conj(_human_terms(field, c, False)[0])
+            big_w += np.conj(nw.human_terms(field, c, False)[0])
         big_a = a[i] + a[j]
         big_c = (a[j] - a[i]) * h - big_w * h * h
         disc = np.sqrt(big_a * big_a - 4.0 * big_w * big_c)
@@ -760,12 +482,12 @@ def classify(jac: ArrayLike, rtol: float = 1e-6) -> tuple[str, NDArray[np.comple
 def _no_obstacle_terms(field: CompiledField, coord: float = 1.0) -> bool:
     """True when the obstacles add nothing: every strength zero, or cancelled by an
     obstacle at the same centre (q and k_t c summed per centre, centres merged as in
-    :func:`_merged_poles`; ``coord`` the largest coordinate)."""
+    :func:`qhcore._newton.merged_poles`; ``coord`` the largest coordinate)."""
     a = (field.q - 1j * field.k_t * field.circulation).astype(np.complex128)
     if not np.any(a):
         return True
     z = (field.centres[:, 0] + 1j * field.centres[:, 1]).astype(np.complex128)
-    _, net = _merged_poles(z, a, coord)
+    _, net = nw.merged_poles(z, a, coord)
     return not np.any(np.abs(net) > 1e-12 * np.abs(a).max())
 
 
@@ -800,7 +522,7 @@ def rest_annuli(field: CompiledField, bounds: Bounds) -> list[RestAnnulus]:
 
 
 def _refine(
-    field: CompiledField, holo: _Holo, base: NDArray[np.complex128], lo: NDArray[np.float64],
+    field: CompiledField, holo: nw.Holo, base: NDArray[np.complex128], lo: NDArray[np.float64],
     hi: NDArray[np.float64], extent: float, tol: float, max_iter: int,
     known: NDArray[np.complex128], known_radius: NDArray[np.float64],
 ) -> tuple[NDArray[np.complex128], NDArray[np.float64]]:
@@ -824,7 +546,7 @@ def _refine(
         if base.shape[0] == 0:
             break
         trial = base + step
-        v, newton, scale, near, _ = _newton(field, holo, trial)
+        v, newton, scale, near, _ = nw.newton(field, holo, trial)
         rel = np.abs(v)
         rel /= scale
         conv = rel <= tol
@@ -876,14 +598,14 @@ def _refine(
 
 
 def _accept(
-    field: CompiledField, holo: _Holo, zc: NDArray[np.complex128], bounds: Bounds,
+    field: CompiledField, holo: nw.Holo, zc: NDArray[np.complex128], bounds: Bounds,
     extent: float, tol: float,
 ) -> tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.float64],
            NDArray[np.float64]]:
     """The converged points that are zeros inside the bounds, away from every singular
     point: ``(z, |v|, scale S, kscale K)``."""
     (x0, y0), (x1, y1) = bounds
-    v, _, scale, near, kscale = _newton(field, holo, zc, with_k=True)
+    v, _, scale, near, kscale = nw.newton(field, holo, zc, with_k=True)
     assert kscale is not None
     res = np.abs(v)
     ok = np.isfinite(res) & (res <= 10 * tol * scale)
@@ -905,16 +627,16 @@ def _small_sv(jacs: NDArray[np.float64]) -> NDArray[np.float64]:
     return _small_singular_value(det, (jacs * jacs).sum(axis=(1, 2)))
 
 
-def _polish(field: CompiledField, holo: _Holo, z: NDArray[np.complex128]
+def _polish(field: CompiledField, holo: nw.Holo, z: NDArray[np.complex128]
             ) -> NDArray[np.complex128]:
     """More damped Newton steps for points next to a double root, where Newton converges
     only linearly (the distance halves per step) and stops at ``tol`` about sqrt(tol) S / K
     away; each step kept only if it lowers |v| / scale."""
-    v, delta, scale, _, _ = _newton(field, holo, z)
+    v, delta, scale, _, _ = nw.newton(field, holo, z)
     rel = np.abs(v) / scale
     for _ in range(_POLISH_STEPS):
         trial = z + delta
-        vt, dt, st, _, _ = _newton(field, holo, trial)
+        vt, dt, st, _, _ = nw.newton(field, holo, trial)
         rt = np.abs(vt) / st
         better = rt < rel
         z = np.where(better, trial, z)
@@ -949,7 +671,7 @@ def _partner_distance(
 
 
 def _evaluate(
-    field: CompiledField, holo: _Holo, found: NDArray[np.complex128], bounds: Bounds,
+    field: CompiledField, holo: nw.Holo, found: NDArray[np.complex128], bounds: Bounds,
     extent: float, tol: float,
 ) -> tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.float64],
            NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -980,7 +702,7 @@ def _evaluate(
     return zc, res, scale, kscale, jacs, partner
 
 
-def _nearest_singular(holo: _Holo, z: NDArray[np.complex128]) -> NDArray[np.float64]:
+def _nearest_singular(holo: nw.Holo, z: NDArray[np.complex128]) -> NDArray[np.float64]:
     if not holo.sing.size:
         return np.full(z.shape[0], np.inf)
     return np.abs(z[:, None] - holo.sing[None, :]).min(axis=1)
@@ -1051,7 +773,7 @@ def find_critical_points(
     pad = 0.05 * extent
     lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
     seeds = seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]
-    holo = _holo(field, _largest_coordinate(box))
+    holo = nw.holo(field, _largest_coordinate(box))
     centre = _centre_seeds(field, holo, extent, cell)
     centre = centre[(centre.real >= lo[0]) & (centre.real <= hi[0]) & (centre.imag >= lo[1])
                     & (centre.imag <= hi[1])]

@@ -84,6 +84,7 @@ from scipy import ndimage
 
 from qhcore import human as hm
 from qhcore import robots as rb
+from qhcore._newton import is_stable, jacobian_matrix, newton_step
 from qhcore.critical import KINDS, CriticalPoint, classify_many
 from qhcore.field import grid_points, human_band, inside_obstacles, velocity
 from qhcore.sim import World
@@ -622,7 +623,7 @@ class SensedField:
         flat = pts.reshape(-1, 2)
         w, al, be, _, _ = self._eval(flat[:, 0] + 1j * flat[:, 1], obstacle_scale)
         v = np.stack((w.real, w.imag), axis=-1).reshape(pts.shape)
-        return v, _jacobian_matrix(al, be).reshape(*pts.shape[:-1], 2, 2)
+        return v, jacobian_matrix(al, be).reshape(*pts.shape[:-1], 2, 2)
 
     # ------------------------------------------------------------------ display grid
 
@@ -687,7 +688,7 @@ class SensedField:
             stall += 1
             np.copyto(stall, 0, where=better)
             # The Newton step from the trial, cut to the limits; kept where it improved.
-            d = _newton_delta(w, al, be)
+            d = newton_step(w, al, be)
             lim = near
             lim *= 0.5
             np.minimum(lim, max_step, out=lim)
@@ -859,18 +860,18 @@ class SensedField:
         """One continuation step to scale s (h after the point z (1,), whose Jacobian and
         obstacle terms are al, be and w_obs): the converged point with its own, and the
         Newton iterations it took; None when the step fails."""
-        zk = z + h * _newton_delta(w_obs, al, be)  # the tangent predictor: J dz = -dv/ds ds
+        zk = z + h * newton_step(w_obs, al, be)  # the tangent predictor: J dz = -dv/ds ds
         last = math.inf
         floor = 1e-10 * self.extent
         for k in range(_CORRECTOR_ITERATIONS + 1):
             w, al_k, be_k, _, wo = self._eval(zk, s, obstacles=True)
             if float(np.abs(w[0])) <= target:
-                if _stable(al_k[0], be_k[0]):
+                if is_stable(al_k[0], be_k[0]):
                     return zk, al_k, be_k, wo, k
                 return None
             if k == _CORRECTOR_ITERATIONS:
                 return None
-            d = _newton_delta(w, al_k, be_k)
+            d = newton_step(w, al_k, be_k)
             size = float(np.abs(d[0]))
             if not math.isfinite(size) or size == 0 or (size > 0.5 * last and size > floor):
                 return None  # no Newton step (J singular), or not contracting
@@ -907,8 +908,8 @@ class SensedField:
         for _ in range(30):
             w, al, be, _, _ = self._eval(z, s)
             if float(np.abs(w[0])) <= target:
-                return np.array([z[0].real, z[0].imag]) if _stable(al[0], be[0]) else None
-            d = _newton_delta(w, al, be)
+                return np.array([z[0].real, z[0].imag]) if is_stable(al[0], be[0]) else None
+            d = newton_step(w, al, be)
             if not np.isfinite(d[0]) or d[0] == 0:
                 return None
             z = z + d
@@ -929,34 +930,6 @@ class SensedField:
             code[conv] = [KINDS.index(k) for k in kinds]
         return pts, conv, code
 
-
-
-def _newton_delta(w: ComplexArray, al: ComplexArray, be: ComplexArray) -> ComplexArray:
-    """The Newton step d with J d = -v, J the real-linear map dz -> al dz + be conj(dz):
-    d = (be conj(w) - conj(al) w) / det J, det J = |al|^2 - |be|^2 (0 where det J is 0)."""
-    det = np.abs(al)
-    det *= det
-    b2 = np.abs(be)
-    b2 *= b2
-    det -= b2
-    d = np.conj(w)
-    d *= be
-    num = np.conj(al)
-    num *= w
-    d -= num
-    d /= np.where(np.abs(det) > 1e-300, det, np.inf)
-    return d
-
-
-def _jacobian_matrix(al: ComplexArray, be: ComplexArray) -> FloatArray:
-    """(..., 2, 2) real Jacobians of dz -> al dz + be conj(dz)."""
-    jac = np.empty((*al.shape, 2, 2))
-    s, t = al + be, al - be
-    jac[..., 0, 0] = s.real
-    jac[..., 1, 0] = s.imag
-    jac[..., 0, 1] = -t.imag
-    jac[..., 1, 1] = t.real
-    return jac
 
 
 def _g_and_slope(s: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -1055,8 +1028,3 @@ def _square_surface(d: ComplexArray, radii: FloatArray, outside_only: bool
     np.minimum(sd, 0.0, out=sd)
     sd += dist
     return sd, grad
-
-
-def _stable(al: complex, be: complex) -> bool:
-    """tr J < 0 and det J > 0 for dz -> al dz + be conj(dz)."""
-    return bool(al.real < 0 and abs(al) ** 2 - abs(be) ** 2 > 0)
