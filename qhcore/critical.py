@@ -62,9 +62,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import ndimage
 
 from qhcore import _newton as nw
+from qhcore._seeds import grid_seeds, thin
 from qhcore.field import (
     CompiledField,
     GridSample,
@@ -181,47 +181,10 @@ def critical_points_to_json(
 # --------------------------------------------------------------------------- seeding
 
 
-def _sign_change_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[np.float64]:
-    """Centres of the cells where both velocity components change sign."""
-    vx, vy = v[..., 0], v[..., 1]
-
-    def same_sign(pos: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        out = pos[:-1, :-1] & pos[:-1, 1:]
-        out &= pos[1:, :-1]
-        out &= pos[1:, 1:]
-        return out
-
-    # A corner at exactly 0 counts as a change (it is neither > 0 nor < 0).
-    steady = same_sign(vx > 0) | same_sign(vx < 0) | same_sign(vy > 0) | same_sign(vy < 0)
-    iy, ix = np.nonzero(~steady)
-    xs64, ys64 = xs.astype(np.float64), ys.astype(np.float64)
-    return np.stack((0.5 * (xs64[ix] + xs64[ix + 1]), 0.5 * (ys64[iy] + ys64[iy + 1])), axis=-1)
-
-
-def _local_min_seeds(xs: NDArray[Any], ys: NDArray[Any], v: NDArray[Any]) -> NDArray[np.float64]:
-    """Interior nodes where |v| is a strict minimum over their 8 neighbours (two roots in
-    one cell, or a near miss, show no sign change)."""
-    sp2 = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]
-    lowest_neighbour = ndimage.minimum_filter(sp2, footprint=_RING, mode="nearest")
-    is_min = sp2 < lowest_neighbour
-    is_min[[0, -1], :] = False
-    is_min[:, [0, -1]] = False
-    jy, jx = np.nonzero(is_min)
-    return np.stack((xs[jx].astype(np.float64), ys[jy].astype(np.float64)), axis=-1)
-
-
-_RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=bool)
-"""The 8 neighbours of a node."""
 _RING3 = np.exp(2j * np.pi * np.arange(3) / 3)
 """Three seeds round a singular point (unit offsets)."""
 _PAIR_PATTERN = np.array([0, 0.05j, -0.05j, 0.25j, -0.25j, 0.25, -0.25])
 """Seeds round the midpoint of a close pair, in units of the pair's axis (i: across it)."""
-
-
-def _thin(n: int, step: int) -> NDArray[np.intp]:
-    """Every ``step``-th index of ``range(n)``, always with the last one."""
-    idx = np.arange(0, n, step)
-    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
 
 def _singular_seeds(field: CompiledField, cell: float) -> NDArray[np.float64]:
@@ -764,12 +727,10 @@ def find_critical_points(
         # Seed from the display grid, thinned to about ``grid`` nodes per side (seeding
         # from every display cell saves a Newton pass but costs more than one).
         st = max(1, min(len(sample.xs), len(sample.ys)) // grid)
-        ix, iy = _thin(len(sample.xs), st), _thin(len(sample.ys), st)
+        ix, iy = thin(len(sample.xs), st), thin(len(sample.ys), st)
         xs, ys, vgrid = sample.xs[ix], sample.ys[iy], sample.velocity[np.ix_(iy, ix)]
-    changes = _sign_change_seeds(xs, ys, vgrid)
     cell = max((x1 - x0) / max(len(xs) - 1, 1), (y1 - y0) / max(len(ys) - 1, 1))
-    seeds = np.concatenate((changes, _local_min_seeds(xs, ys, vgrid),
-                            _singular_seeds(field, cell)), axis=0)
+    seeds = np.concatenate((grid_seeds(xs, ys, vgrid), _singular_seeds(field, cell)), axis=0)
     pad = 0.05 * extent
     lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
     seeds = seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]

@@ -80,11 +80,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import ndimage
 
 from qhcore import human as hm
 from qhcore import robots as rb
 from qhcore._newton import is_stable, jacobian_matrix, newton_step
+from qhcore._seeds import grid_seeds
 from qhcore.critical import KINDS, CriticalPoint, classify_many
 from qhcore.field import grid_points, human_band, inside_obstacles, velocity
 from qhcore.sim import World
@@ -717,20 +717,7 @@ class SensedField:
     def _seeds(self, grid: int) -> FloatArray:
         (x0, y0), (x1, y1) = self.world.bounds
         xs, ys, pts = grid_points(self.world.bounds, grid, grid, np.float64)
-        v = self.velocity(pts)
-        vx, vy = v[..., 0], v[..., 1]
-
-        def steady(pos: NDArray[np.bool_]) -> NDArray[np.bool_]:
-            return pos[:-1, :-1] & pos[:-1, 1:] & pos[1:, :-1] & pos[1:, 1:]
-
-        change = ~(steady(vx > 0) | steady(vx < 0) | steady(vy > 0) | steady(vy < 0))
-        iy, ix = np.nonzero(change)
-        out = [np.stack((0.5 * (xs[ix] + xs[ix + 1]), 0.5 * (ys[iy] + ys[iy + 1])), -1)]
-        sp2 = vx * vx + vy * vy
-        ring = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], bool)
-        is_min = sp2 < ndimage.minimum_filter(sp2, footprint=ring, mode="nearest")
-        jy, jx = np.nonzero(is_min)
-        out.append(np.stack((xs[jx], ys[jy]), -1))
+        out = [grid_seeds(xs, ys, self.velocity(pts))]
         cell = max((x1 - x0), (y1 - y0)) / (grid - 1)
         ang = 2 * np.pi * np.arange(6) / 6
         unit = np.stack((np.cos(ang), np.sin(ang)), -1)
