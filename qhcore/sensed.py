@@ -6,7 +6,7 @@ computes for a robot standing at p:
 
 * each obstacle's source and vortex terms weighted by the sensor weight of its surface
   distance from p (:func:`qhcore.robots.sensor_weight`: range R, fade f), the goal term and
-  the uniform flow (:func:`qhcore.sim.sensed_velocity`);
+  the uniform flow (:func:`qhcore.world.sensed_velocity`);
 * in human runs, the human's terms (:func:`qhcore.human.human_command`) for a human at
   its current position, walking with its current velocity, when p is inside the range
   (``|p - h| <= R``). Out of range the robot drives to where it last saw the human; over
@@ -87,8 +87,8 @@ from qhcore._newton import is_stable, jacobian_matrix, newton_step
 from qhcore._seeds import grid_seeds
 from qhcore.critical import KINDS, CriticalPoint, classify_many
 from qhcore.field import grid_points, human_band, inside_obstacles, velocity
-from qhcore.sim import World
 from qhcore.types import ComplexArray, FloatArray
+from qhcore.world import World
 
 __all__ = [
     "THIN_FADE_FRACTION",

@@ -2,7 +2,7 @@
 
 API (pure functions over frozen values; nothing is mutated, no module state)::
 
-    world = build_world(scene, k_t=None)        # World: compiled once per scene/slider change
+    world = build_world(scene, k_t=None)        # World (qhcore.world): once per scene/slider change
     world = world.with_(k_t=0.5)                # or build_world(edited_scene): cheap
     state = initial_state(world)                # SimState for the scene's robot (M = 1)
     state = initial_state(world, starts=(M, 2)) # many robots at once (basin maps)
@@ -69,8 +69,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import cached_property
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -78,7 +77,7 @@ from numpy.typing import ArrayLike, NDArray
 from qhcore import human as hm
 from qhcore import robots as rb
 from qhcore.critical import KINDS
-from qhcore.field import CompiledField, compile_field, velocity
+from qhcore.field import velocity
 from qhcore.outcomes import (
     COLLISION,
     OUTCOMES,
@@ -90,8 +89,9 @@ from qhcore.outcomes import (
     TIMEOUT,
     StuckKind,
 )
-from qhcore.scene import Scene
-from qhcore.types import Bounds, FloatArray
+from qhcore.sensed import SensedField
+from qhcore.types import FloatArray
+from qhcore.world import World, build_world, sensed_obstacle_terms, sensed_velocity
 
 __all__ = [
     "COLLISION",
@@ -132,104 +132,6 @@ STOP_SPEED_FRACTION = 0.01
 """'Stopped' means slower than this fraction of max_speed."""
 STUCK_TIME = 2.0
 """Seconds of being stopped away from the goal that make a robot 'stuck'."""
-
-@dataclass(frozen=True, eq=False)
-class World:
-    """Everything constant during a step: the field, the robot's and the human's models.
-
-    Rebuild (``build_world``) or copy (``with_``) it when a slider or a drag changes the
-    scene; a :class:`SimState` stays valid across such changes.
-    """
-
-    field: CompiledField
-    """Obstacles and (for goal runs) the goal; in human runs the goal term is left out."""
-    bounds: Bounds
-    model: Literal["holonomic", "car"] = "holonomic"
-    max_speed: float = 1.0
-    """units/s."""
-    sensor_range: float = math.inf
-    """units (inf: sees everything)."""
-    sensor_fade: float = 0.0
-    """Fade width inside the range, units (0: hard cut-off)."""
-    robot_radius: float = 0.0
-    """Holonomic footprint radius, units."""
-    heading_rad: float = math.pi / 2
-    start: tuple[float, float] = (0.0, 0.0)
-    car: rb.CarParams | None = None
-    human: hm.HumanParams | None = None
-    human_start: tuple[float, float] | None = None
-    goal_radius: float | None = None
-    search_point: tuple[float, float] = (0.0, 0.0)
-    """Centre of the patrol circle before the human is first seen, units."""
-    search_radius: float = 1.0
-    """Radius of that circle, units."""
-    max_accel: float | None = None
-    """Holonomic robot: limit on |dv/dt|, units/s^2 (None: none; the car's is in ``car``)."""
-    sensor_noise: float = 0.0
-    """Standard deviation of the noise on sensed obstacle and human positions, units."""
-    seed: int = 0
-    """Seed of the sensor noise (:func:`qhcore.robots.sensor_noise`)."""
-
-    def with_(self, **changes: Any) -> World:
-        """A copy with some attributes changed; ``k_t=`` changes the field's vortex gain."""
-        k_t = changes.pop("k_t", None)
-        out = replace(self, **changes)
-        if k_t is not None:
-            out = replace(out, field=out.field.with_(k_t=float(k_t)))
-        return out
-
-    @cached_property
-    def goal_field(self) -> CompiledField:
-        """The field without its obstacles (goal and uniform flow only)."""
-        return self.field.with_(centres=np.zeros((0, 2)), q=np.zeros(0),
-                                circulation=np.zeros(0), radii=np.zeros(0),
-                                square=np.zeros(0, bool))
-
-    @cached_property
-    def obstacle_field(self) -> CompiledField:
-        """The field of the obstacles alone (no goal, no uniform flow)."""
-        return self.field.with_(goal=None, uniform=(0.0, 0.0))
-
-    @property
-    def goal(self) -> tuple[float, float] | None:
-        return self.field.goal
-
-    @property
-    def r_min(self) -> float | None:
-        """Eq. 7 for a car, units; None for a holonomic robot."""
-        return None if self.car is None else self.car.r_min
-
-
-def build_world(scene: Scene, *, k_t: float | None = None, seed: int | None = None) -> World:
-    """The :class:`World` of a scene with a robot; ``k_t`` overrides ``scene.field.k_t`` and
-    ``seed`` the scene's ``simulation.seed`` (the sensor noise's)."""
-    robot = scene.robot
-    if robot is None:
-        raise ValueError("robot: the scene has no [robot] to simulate")
-    fld = compile_field(scene, k_t=k_t, include_human=False)
-    human = None if scene.human is None else hm.HumanParams.from_human(scene.human)
-    if human is not None:
-        fld = fld.with_(goal=None)
-    rng = math.inf if robot.sensor_range is None else robot.sensor_range
-    fade = (rb.DEFAULT_FADE_FRACTION * rng if robot.sensor_fade is None else robot.sensor_fade)
-    fade = 0.0 if not math.isfinite(fade) else min(fade, rng)
-    (x0, y0), (x1, y1) = scene.bounds
-    search = robot.search_point or (0.5 * (x0 + x1), 0.5 * (y0 + y1))
-    return World(
-        field=fld, bounds=scene.bounds, model=robot.model, max_speed=robot.max_speed,
-        sensor_range=rng, sensor_fade=fade, robot_radius=robot.radius,
-        heading_rad=robot.heading_rad, start=robot.position,
-        car=rb.CarParams.from_robot(robot) if robot.model == "car" else None,
-        human=human, human_start=None if scene.human is None else scene.human.position,
-        goal_radius=None if scene.goal is None or human is not None else scene.goal.radius,
-        search_point=(float(search[0]), float(search[1])),
-        search_radius=(1.5 * rb.full_lock_radius(robot.wheelbase or 1.0, robot.max_steer_rad)
-                       if robot.model == "car" else 0.5 * rng if math.isfinite(rng)
-                       else 0.1 * scene.extent),
-        max_accel=robot.max_accel, sensor_noise=robot.sensor_noise,
-        seed=int(seed if seed is not None else scene.simulation.seed if scene.simulation
-                 else 0),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -384,44 +286,6 @@ def leading_point(world: World, pose: FloatArray, gear: FloatArray) -> FloatArra
     return np.where((gear < 0)[:, None], rear, p)
 
 
-def _obstacle_terms(world: World, p: FloatArray, offsets: FloatArray | None) -> FloatArray:
-    """(M, 2) the sensed obstacle terms at points p (M, 2), each robot seeing obstacle i at
-    ``centre_i + offsets[m, i]`` (offsets (M, N, 2) or None): sensor weights from the surface
-    distance to the sensed body, then eq. 2. With no offsets this equals
-    ``velocity(world.obstacle_field, p, obstacle_weight=w)``."""
-    f = world.field
-    rel = p[:, None, :] - f.centres  # (M, N, 2)
-    if offsets is not None:
-        rel = rel - offsets
-    ax, ay = np.abs(rel[..., 0]), np.abs(rel[..., 1])
-    circ = np.sqrt(ax * ax + ay * ay) - f.radii
-    if f.square.any():
-        ox, oy = np.maximum(ax - f.radii, 0.0), np.maximum(ay - f.radii, 0.0)
-        sq = np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(ax, ay) - f.radii, 0.0)
-        circ = np.where(f.square, sq, circ)
-    w = rb.sensor_weight(circ, world.sensor_range, world.sensor_fade)
-    dx, dy = rel[..., 0], rel[..., 1]
-    inv = w / np.maximum(dx * dx + dy * dy, f.core_radius**2)
-    c = f.k_t * f.circulation
-    return np.stack((((f.q * dx - c * dy) * inv).sum(-1), ((f.q * dy + c * dx) * inv).sum(-1)),
-                    axis=-1)
-
-
-def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
-    """The obstacle + goal command (..., 2) the robot sees at points p (..., 2): each
-    obstacle's terms weighted by the sensor weight of its surface distance (no human, no
-    speed cap). Its zeros are where a goal-seeking robot can stop. Equals
-    ``field.velocity(world.field, p, obstacle_weight=w)``."""
-    pts = np.asarray(p, dtype=np.float64)
-    f = world.field
-    if f.n_obstacles == 0:
-        return velocity(f, pts).astype(np.float64, copy=False)
-    d = rb.surface_distance(f.centres, f.radii, f.square, pts)
-    return velocity(f, pts, obstacle_weight=rb.sensor_weight(d, world.sensor_range,
-                                                             world.sensor_fade)
-                    ).astype(np.float64, copy=False)
-
-
 def _noise(world: World, state: SimState) -> FloatArray | None:
     """(M, N + 1, 2) this step's sensing offsets (obstacles, then the human), or None."""
     if world.sensor_noise <= 0:
@@ -469,7 +333,7 @@ def _command(world: World, state: SimState) -> _Command:
     if noise is None:
         u = sensed_velocity(world, p)  # the plain field (also what sensed.py analyses)
     elif world.field.n_obstacles:
-        u = _obstacle_terms(world, p, obstacle_noise) + velocity(world.goal_field, p)
+        u = sensed_obstacle_terms(world, p, obstacle_noise) + velocity(world.goal_field, p)
     else:
         u = velocity(world.field, p).astype(np.float64, copy=False)
     detected, h_seen = state.detected, None
@@ -487,7 +351,7 @@ def _command(world: World, state: SimState) -> _Command:
         if back.size and world.field.n_obstacles:
             pose = state.pose[back]
             lead = leading_point(world, pose, gear[back])
-            ub = _obstacle_terms(world, lead, None if obstacle_noise is None
+            ub = sensed_obstacle_terms(world, lead, None if obstacle_noise is None
                                  else obstacle_noise[back])
             ub = ub + velocity(world.goal_field, pose[:, :2])
             if hterm is not None:
@@ -800,8 +664,6 @@ def stuck_kinds(world: World, state: SimState) -> StuckKinds:
     idx = np.flatnonzero(state.outcome == STUCK)
     if idx.size == 0:
         return StuckKinds(code=code, equilibrium=eq, goal_miss=miss)
-    from qhcore.sensed import SensedField  # here: qhcore.sensed imports this module
-
     sf = SensedField.from_world(world, state.human)
     pts, conv, kind = sf.equilibria_near(state.position[idx])
     saddle = conv & (kind == KINDS.index("saddle"))

@@ -117,17 +117,7 @@ def test_place_robot_and_human() -> None:
         sim.place_human(_world("fig4_holonomic_go_round"), s, (0.0, 0.0))
 
 
-# --- sensing --------------------------------------------------------------------------------
-
-def test_obstacles_out_of_range_do_not_act() -> None:
-    world = _world("fig4_holonomic_go_round")
-    goal_only = sim.World(field=world.goal_field, bounds=world.bounds)
-    far = np.array([[0.0, 1.2], [1.3, 1.3]])  # more than 0.9 m from both obstacle surfaces
-    np.testing.assert_array_equal(sim.sensed_velocity(world, far),
-                                  sim.sensed_velocity(goal_only, far))
-    near = np.array([[0.0, -0.5]])
-    assert not np.allclose(sim.sensed_velocity(world, near), sim.sensed_velocity(goal_only, near))
-
+# --- sensing (what the robot senses: tests/test_world.py) ----------------------------------
 
 def test_search_before_seeing_and_last_seen_after_losing_the_human() -> None:
     world = _world("fig6_car_follows_human")
@@ -272,12 +262,10 @@ def test_a_start_inside_an_obstacle_is_a_collision_at_t0() -> None:
     assert s.outcome.tolist() == [sim.COLLISION, sim.RUNNING]
 
 
-def test_timeout_and_build_errors() -> None:
+def test_timeout() -> None:  # (the World's build errors: tests/test_world.py)
     world = _world("fig4_holonomic_go_round")
     out = sim.summary(world, sim.simulate(world, 1.0, 0.01).final)
     assert out["outcome"] == "timeout" and out["time"] == pytest.approx(1.0)
-    with pytest.raises(ValueError, match="robot"):
-        sim.build_world(resolve_scene("fig4_holonomic_go_round").with_updates(robot=None))
 
 
 # --- basin maps -----------------------------------------------------------------------------
