@@ -17,39 +17,21 @@ computes for a robot standing at p:
 A car in reverse takes its obstacle terms at its rear bumper, which depends on its
 heading: the plane field is the forward-gear one (the command at the front-wheel centre).
 
-Where the robot stops is where *this* field vanishes, not the scene's. A sensor range
-makes zeros at the edge of the range (the obstacle terms grow in across the fade band
-until they cancel the goal's pull): stable ones are traps. Obstacles in range of the goal
-move the goal's own stable node: when it leaves the goal radius the robot stops short.
-In human runs the human is the goal: a walking human's own node is the point ahead of it
-where its pull balances its velocity (the matching term), found the same way.
+Where the robot stops is where *this* field vanishes, not the scene's. Its analysis (the
+critical points with their traps, and the goal's own node) is :mod:`qhcore.sensed_critical`;
+:meth:`SensedField.critical_points` and :meth:`SensedField.goal_node` call it. This module
+evaluates the field: its velocity (:meth:`SensedField.velocity`, what the robot follows),
+its analytic Jacobian in the same pass (:meth:`SensedField.evaluate`,
+:meth:`SensedField.velocity_jacobian`) and the display grid (:meth:`SensedField.sample`).
 
-Critical points (:meth:`SensedField.critical_points`): seeded from the sign changes and the
-local minima of |v| on a grid, rings round the singular centres (obstacles, the human,
-a harmonic goal), the goal, and points along the edge of the range of each obstacle;
-refined by damped Newton, all seeds at once; merged; classified by
-:func:`qhcore.critical.classify_many` on the central-difference Jacobian
-(:meth:`SensedField.jacobian`). Stable nodes and stable foci other than the goal's own node
-(the human's, in human runs) are flagged ``trap``.
-
-Newton iterates on the field and its analytic Jacobian evaluated together
-(:meth:`SensedField.velocity_jacobian`): in complex numbers z = x + i y each term is a
+The analysis's Newton iterates on the field and its analytic Jacobian evaluated together
+(:meth:`SensedField.evaluate`): in complex numbers z = x + i y each term is a
 real-linear map dz -> alpha dz + beta conj(dz) of the step, and the sensor weights are C1
 in p, so obstacle i's term a_i W_i / conj(z - o_i) (a_i = q_i + i k_t c_i) contributes
 a_i W_i d(1 / conj(z - o_i)) plus a_i / conj(z - o_i) times W_i's gradient, which is
 non-zero only in its fade band. The cost of the analysis is in the number of array
 operations, not their length, so an iteration is one evaluation of every live seed, and a
 seed leaves as soon as it converges, stalls or runs off far outside the bounds.
-
-The goal's own node (:meth:`SensedField.goal_node`) is found by continuation: the zero of
-the goal-only field (the goal, and the uniform flow if any) is followed as the obstacle
-terms are scaled from 0 to 1 (``obstacle_weight = s * w``), by predictor-corrector steps
-(a tangent step, then Newton) whose length adapts: halved where Newton does not contract,
-doubled after easy steps. If it survives to s = 1 the point it reaches is the goal's
-node, shifted by the obstacles; if it is lost on the way (it meets a saddle and both
-vanish: the fold DESIGN.md describes near k_t = 0.63 with every obstacle sensed; or it
-turns unstable) the goal has no node and every stable point is a trap. A harmonic goal is
-a singular sink, never shifted: it has no node to continue.
 
 A hard cut-off (``sensor_fade = 0``) makes the field jump at the range, and a robot there
 chatters: the command points inwards on one side and outwards on the other. For the
@@ -60,15 +42,13 @@ the field the robot follows (a hard cut-off stays hard); only the analysis uses 
 fade. The human's range is always a hard cut-off in the simulation and is analysed the
 same way.
 
-A standing human makes every point of the middle of its follow band (``D_r <= r <= D_a``,
-see :mod:`qhcore.human`) a rest point: a ring of zeros, not isolated critical points. When
-no obstacle acts there it is left out of the critical points.
-
 >>> from qhcore.scene import resolve_scene
->>> from qhcore import sim
->>> sf = SensedField.from_world(sim.build_world(resolve_scene("fig4_holonomic_go_round")))
->>> [(cp.kind, cp.trap) for cp in sf.critical_points() if cp.kind == "stable node"]
-[('stable node', False)]
+>>> from qhcore.world import build_world
+>>> sf = SensedField.from_world(build_world(resolve_scene("fig4_holonomic_go_round")))
+>>> from qhcore.world import sensed_velocity
+>>> p = [[0.0, 0.5], [0.3, -1.0]]
+>>> bool((sf.velocity(p) == sensed_velocity(sf.world, p)).all()), sf.sensor_range
+(True, 0.9)
 """
 
 from __future__ import annotations
@@ -76,17 +56,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from qhcore import human as hm
 from qhcore import robots as rb
-from qhcore._newton import is_stable, jacobian_matrix, newton_step
-from qhcore._seeds import grid_seeds
-from qhcore.critical import KINDS, CriticalPoint, classify_many
+from qhcore import sensed_critical as _analysis
+from qhcore._newton import jacobian_matrix
 from qhcore.field import grid_points, human_band, inside_obstacles, velocity
+from qhcore.sensed_critical import SensedCriticalPoint
 from qhcore.types import ComplexArray, FloatArray
 from qhcore.world import World
 
@@ -99,27 +78,8 @@ __all__ = [
 
 THIN_FADE_FRACTION = 1e-3
 """A hard cut-off is analysed as a fade of this fraction of the range."""
-_CORRECTOR_ITERATIONS = 10
-"""Newton iterations of one continuation step of :meth:`SensedField.goal_node`."""
 _DENSE_PAIRS = 2048
 """Obstacle-point pairs up to which the sensor weights are worked out for every pair."""
-_MIN_SCALE_STEP = 2.0**-20
-"""The smallest continuation step of :meth:`SensedField.goal_node` (in the obstacle scale):
-the node is lost when a step this small fails."""
-
-
-@dataclass(frozen=True, eq=False)
-class SensedCriticalPoint(CriticalPoint):
-    """A critical point of the robot's field; ``trap``: a stable node (or focus) that is not
-    the goal's own node, where a robot can come to rest away from the goal."""
-
-    trap: bool = False
-
-    def to_dict(self) -> dict[str, Any]:
-        """The records of ``critical_points`` (:meth:`CriticalPoint.to_dict`) plus ``trap``."""
-        out = super().to_dict()
-        out["trap"] = bool(self.trap)
-        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,7 +98,7 @@ class SensedGrid:
 
 @dataclass(frozen=True, eq=False)
 class _HumanTerms:
-    """The human's constants for :meth:`SensedField._eval` (complex positions)."""
+    """The human's constants for :meth:`SensedField.evaluate` (complex positions)."""
 
     position: complex
     velocity: complex
@@ -153,7 +113,7 @@ class _HumanTerms:
 
 @dataclass(frozen=True, eq=False)
 class _Terms:
-    """A :class:`SensedField`'s constants for :meth:`SensedField._eval`, in complex
+    """A :class:`SensedField`'s constants for :meth:`SensedField.evaluate`, in complex
     numbers z = x + i y; (N, 1) columns broadcast against (N, P) obstacle-by-point arrays."""
 
     n: int
@@ -207,13 +167,13 @@ class _Terms:
 
 
 EVAL_PAIRS = 1 << 17
-"""(point, obstacle) pairs :meth:`SensedField._eval` works on at once (about 4 MB per
+"""(point, obstacle) pairs :meth:`SensedField.evaluate` works on at once (about 4 MB per
 complex (N, P) array)."""
 
 
 @dataclass(frozen=True, eq=False)
 class SensedField:
-    """The command field of a :class:`qhcore.sim.World`'s robot (see the module docstring).
+    """The command field of a :class:`qhcore.world.World`'s robot (see the module docstring).
 
     Build with :meth:`from_world`; ``fade`` is the obstacle fade width used (the world's,
     units) and ``human_fade`` the width over which the human's terms switch at the range
@@ -364,7 +324,7 @@ class SensedField:
     def _terms(self) -> _Terms:
         return _Terms.of(self)
 
-    def _eval(self, z: ComplexArray, scale: float = 1.0, *, obstacles: bool | None = None
+    def evaluate(self, z: ComplexArray, scale: float = 1.0, *, obstacles: bool | None = None
               ) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray, ComplexArray]:
         """:meth:`_eval_block` over blocks of at most :data:`EVAL_PAIRS` (point, obstacle)
         pairs: the same values, with memory bounded (57,600 seeds in a scene of 200
@@ -621,7 +581,7 @@ class SensedField:
         jump)."""
         pts = np.asarray(p, dtype=np.float64)
         flat = pts.reshape(-1, 2)
-        w, al, be, _, _ = self._eval(flat[:, 0] + 1j * flat[:, 1], obstacle_scale)
+        w, al, be, _, _ = self.evaluate(flat[:, 0] + 1j * flat[:, 1], obstacle_scale)
         v = np.stack((w.real, w.imag), axis=-1).reshape(pts.shape)
         return v, jacobian_matrix(al, be).reshape(*pts.shape[:-1], 2, 2)
 
@@ -637,7 +597,7 @@ class SensedField:
         return SensedGrid(xs=xs, ys=ys, velocity=v, speed=sp,
                           inside=inside_obstacles(self.world.field, pts))
 
-    # ------------------------------------------------------------------ analysis
+    # ------------------------------------------------------------------ scales
 
     @cached_property
     def speed_scale(self) -> float:
@@ -647,275 +607,27 @@ class SensedField:
         med = float(np.median(sp[np.isfinite(sp)])) if np.isfinite(sp).any() else 1.0
         return med if med > 0 else 1.0
 
-    def refine(self, seeds: ArrayLike, max_iter: int = 60,
-               tol: float = 1e-11) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
-        """Damped Newton from every seed (S, 2) at once: ``(points (S, 2), converged (S,),
-        |v| (S,))``. A step is cut to 0.1 x extent and to half the distance to the
-        nearest singular point; a step that does not lower |v| is halved. Converged means
-        |v| <= ``tol`` x :attr:`speed_scale`.
-
-        One evaluation per iteration (:meth:`_eval`: the field and its analytic Jacobian at
-        every live trial point); a seed leaves the loop as soon as it converges, stalls
-        (8 halvings in a row), or runs off farther than :attr:`far_margin` beyond the
-        circle through the corners of the bounds."""
-        base = np.array(seeds, dtype=np.float64).reshape(-1, 2)
-        n = base.shape[0]
-        conv = np.zeros(n, bool)
-        res = np.full(n, np.inf)
-        if n == 0:
-            return base, conv, res
-        target = tol * self.speed_scale
-        max_step = 0.1 * self.extent
-        min_step = 1e-15 * self.extent
-        (x0, y0), (x1, y1) = self.world.bounds
-        centre = complex(0.5 * (x0 + x1), 0.5 * (y0 + y1))
-        far = 0.5 * math.hypot(x1 - x0, y1 - y0) + self.far_margin
-        out = base[:, 0] + 1j * base[:, 1]
-        z = out.copy()
-        ids = np.arange(n)
-        step = np.zeros(n, dtype=np.complex128)
-        best = np.full(n, np.inf)
-        stall = np.zeros(n, np.int64)
-        for _ in range(max_iter):
-            if ids.size == 0:
-                break
-            trial = z + step
-            w, al, be, near, _ = self._eval(trial)
-            r = np.abs(w)
-            better = r < best  # False for NaN
-            np.copyto(z, trial, where=better)
-            np.copyto(best, r, where=better)
-            stall += 1
-            np.copyto(stall, 0, where=better)
-            # The Newton step from the trial, cut to the limits; kept where it improved.
-            d = newton_step(w, al, be)
-            lim = near
-            lim *= 0.5
-            np.minimum(lim, max_step, out=lim)
-            size = np.abs(d)
-            np.maximum(size, 1e-300, out=size)
-            lim /= size
-            np.minimum(lim, 1.0, out=lim)
-            d *= lim
-            step *= 0.5
-            np.copyto(step, d, where=better)
-            keep = best > target
-            keep &= stall < 8
-            keep &= np.isfinite(best)
-            keep &= np.abs(step) > min_step
-            keep &= np.abs(z - centre) <= far
-            if not keep.all():
-                gone = ~keep
-                out[ids[gone]] = z[gone]
-                res[ids[gone]] = best[gone]
-                conv[ids[gone]] = best[gone] <= target
-                ids, z, step, best, stall = ids[keep], z[keep], step[keep], best[keep], stall[keep]
-        out[ids] = z
-        res[ids] = best
-        return np.stack((out.real, out.imag), axis=-1), conv, res
-
-    def _seeds(self, grid: int) -> FloatArray:
-        (x0, y0), (x1, y1) = self.world.bounds
-        xs, ys, pts = grid_points(self.world.bounds, grid, grid, np.float64)
-        out = [grid_seeds(xs, ys, self.velocity(pts))]
-        cell = max((x1 - x0), (y1 - y0)) / (grid - 1)
-        ang = 2 * np.pi * np.arange(6) / 6
-        unit = np.stack((np.cos(ang), np.sin(ang)), -1)
-        sing = self.singular_points()
-        if sing.shape[0]:
-            out.append((sing[:, None, :] + 0.3 * cell * unit).reshape(-1, 2))
-        f = self.world.field
-        if f.goal is not None:
-            out.append(np.asarray(f.goal, dtype=np.float64)[None])
-        rng = self.sensor_range
-        if math.isfinite(rng) and f.n_obstacles:
-            # Along the edge of each obstacle's range (the middle of its fade band).
-            k = 96
-            t = 2 * np.pi * np.arange(k) / k
-            u = np.stack((np.cos(t), np.sin(t)), -1)
-            for off in (rng - 0.5 * self.fade, rng - 0.05 * self.fade, rng - 0.95 * self.fade):
-                sq = u / np.abs(u).max(-1, keepdims=True)
-                for c, rad, is_sq in zip(f.centres, f.radii, f.square, strict=True):
-                    shape = rad * sq + off * u if is_sq else (rad + off) * u
-                    out.append(c + shape)
-        if self.human is not None and math.isfinite(rng):
-            k = 96
-            t = 2 * np.pi * np.arange(k) / k
-            out.append(self.human.position + (rng - 0.5 * self.human_fade) * np.stack(
-                (np.cos(t), np.sin(t)), -1))
-        seeds = np.concatenate(out, axis=0)
-        pad = 0.05 * self.extent
-        lo, hi = np.array([x0 - pad, y0 - pad]), np.array([x1 + pad, y1 + pad])
-        return seeds[np.all((seeds >= lo) & (seeds <= hi), axis=1)]
-
-    def _rest_ring(self, p: FloatArray) -> NDArray[np.bool_]:
-        """(P,) points in the middle of a standing human's follow band (a ring of rest
-        points, where the human's terms vanish identically)."""
-        hp, hs = self.world.human, self.human
-        if hp is None or hs is None or np.any(hs.velocity != 0):
-            return np.zeros(p.shape[0], bool)
-        width = hp.follow_distance - hp.safety_distance
-        d_r = hp.safety_distance + hm.SETTLE_FRACTION * width
-        d_a = hp.follow_distance - hm.SETTLE_FRACTION * width
-        r = np.hypot(p[:, 0] - hs.position[0], p[:, 1] - hs.position[1])
-        return (r >= d_r * (1 - 1e-9)) & (r <= d_a * (1 + 1e-9))
+    # ------------------------------------------------------------------ analysis
 
     def critical_points(self, grid: int = 64) -> list[SensedCriticalPoint]:
-        """Every isolated zero of the field inside the bounds (analysed with thin fades for
-        hard cut-offs), sorted by (y, x), stable ones other than the goal's node flagged
-        ``trap``. Zeros at a singular centre are never reported."""
-        sf = self.analysed()
-        seeds = sf._seeds(grid)
-        pts, conv, res = sf.refine(seeds)
-        pts, res = pts[conv], res[conv]
-        (x0, y0), (x1, y1) = self.world.bounds
-        ok = (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
-        sing = sf.singular_points()
-        if sing.shape[0] and pts.shape[0]:
-            near = np.hypot(*(pts[:, None, :] - sing[None]).transpose(2, 0, 1)).min(1)
-            ok &= near > 1e-7 * self.extent
-        ok &= ~sf._rest_ring(pts)
-        pts, res = pts[ok], res[ok]
-        if pts.shape[0] == 0:
-            return []
-        order = np.argsort(res)
-        pts, res = pts[order], res[order]
-        # Merge: each point, best residual first, takes every later one within 1e-6 x extent
-        # (one pass per distinct point).
-        keep: list[int] = []
-        rest = np.arange(pts.shape[0])
-        zc = pts[:, 0] + 1j * pts[:, 1]
-        while rest.size:
-            i = int(rest[0])
-            keep.append(i)
-            rest = rest[np.abs(zc[rest] - zc[i]) >= 1e-6 * self.extent]
-        pts, res = pts[keep], res[keep]
-        jacs = sf.jacobian(pts)
-        kinds, eigs = classify_many(jacs)
-        inside = inside_obstacles(self.world.field, pts)
-        node = sf.goal_node()
-        trap = np.array([k in ("stable node", "stable focus") for k in kinds])
-        if node is not None:
-            trap &= np.hypot(pts[:, 0] - node[0], pts[:, 1] - node[1]) > 1e-6 * self.extent
-        order = np.lexsort((pts[:, 0], np.round(pts[:, 1] / (1e-9 * self.extent))))
-        return [SensedCriticalPoint(position=pts[i].copy(), kind=kinds[i],
-                                    eigenvalues=eigs[i].copy(), jacobian=jacs[i].copy(),
-                                    residual=float(res[i]), inside_obstacle=bool(inside[i]),
-                                    trap=bool(trap[i])) for i in order]
+        """Every isolated zero of the field inside the bounds, traps flagged: see
+        :func:`qhcore.sensed_critical.critical_points`."""
+        return _analysis.critical_points(self, grid)
 
     def goal_node(self, steps: int = 64) -> FloatArray | None:
-        """The goal's own stable node (2,), followed from the goal-only field's zero as the
-        obstacle terms are scaled from 0 to 1 (see the module docstring). In human runs
-        the human is the goal: the node of the human's terms alone (a walking human's
-        resting point ahead of it). None for a harmonic goal or none, a standing human (a
-        ring of rest points) and when the node is lost on the way.
-
-        Predictor-corrector continuation in the scale s: a tangent step dp/ds = -J^-1
-        dv/ds (dv/ds: the obstacle terms), then Newton at the new s. A step whose Newton
-        does not contract (a step not below half the last, above 1e-10 x extent), does not
-        converge in ``_CORRECTOR_ITERATIONS``, converges to an unstable point or moves more
-        than 0.1 x extent is halved; the node is lost when even a step of
-        ``_MIN_SCALE_STEP`` fails. Steps start at ``8 / steps`` (1/8) and double, up to
-        that, after corrections of at most two Newton iterations."""
-        sf = self.analysed()
-        target = 1e-12 * sf.speed_scale
-        p = sf._goal_only_zero(target)
-        if p is None:
-            return None
-        z = np.array([complex(p[0], p[1])])
-        _, al, be, _, w_obs = sf._eval(z, 0.0, obstacles=True)
-        ds_max = min(1.0, 8.0 / steps)
-        ds, s = ds_max, 0.0
-        while s < 1.0:
-            h = min(ds, 1.0 - s)
-            step = sf._continue(z, al, be, w_obs, s + h, h, target)
-            if step is None:
-                ds = 0.5 * h
-                if ds < _MIN_SCALE_STEP:
-                    return None
-                continue
-            z, al, be, w_obs, iters = step
-            s += h
-            if iters <= 2:
-                ds = min(2.0 * h, ds_max)
-        return np.array([z[0].real, z[0].imag])
-
-    def _continue(self, z: ComplexArray, al: ComplexArray, be: ComplexArray,
-                  w_obs: ComplexArray, s: float, h: float, target: float
-                  ) -> tuple[ComplexArray, ComplexArray, ComplexArray, ComplexArray,
-                             int] | None:
-        """One continuation step to scale s (h after the point z (1,), whose Jacobian and
-        obstacle terms are al, be and w_obs): the converged point with its own, and the
-        Newton iterations it took; None when the step fails."""
-        zk = z + h * newton_step(w_obs, al, be)  # the tangent predictor: J dz = -dv/ds ds
-        last = math.inf
-        floor = 1e-10 * self.extent
-        for k in range(_CORRECTOR_ITERATIONS + 1):
-            w, al_k, be_k, _, wo = self._eval(zk, s, obstacles=True)
-            if float(np.abs(w[0])) <= target:
-                if is_stable(al_k[0], be_k[0]):
-                    return zk, al_k, be_k, wo, k
-                return None
-            if k == _CORRECTOR_ITERATIONS:
-                return None
-            d = newton_step(w, al_k, be_k)
-            size = float(np.abs(d[0]))
-            if not math.isfinite(size) or size == 0 or (size > 0.5 * last and size > floor):
-                return None  # no Newton step (J singular), or not contracting
-            last = size
-            zk = zk + d
-            if float(np.abs(zk[0] - z[0])) > 0.1 * self.extent:
-                return None
-        return None
-
-    def _goal_only_zero(self, target: float) -> FloatArray | None:
-        """The stable zero of the field without obstacles, or None."""
-        f = self.world.field
-        hp, hs = self.world.human, self.human
-        if hp is not None and hs is not None:
-            speed = float(np.hypot(*hs.velocity))
-            if speed == 0.0:
-                return None
-            width = hp.follow_distance - hp.safety_distance
-            d_a = hp.follow_distance - hm.SETTLE_FRACTION * width
-            start = hs.position + hs.velocity * ((d_a + 1e-3 * width) / speed)
-            return self._newton_at(start, 0.0, target)
-        if f.goal is None or f.goal_model == "harmonic":
-            return None
-        goal = np.asarray(f.goal, dtype=np.float64)
-        if f.uniform == (0.0, 0.0):
-            return goal
-        return self._newton_at(goal, 0.0, target)
-
-    def _newton_at(self, p: FloatArray, s: float, target: float) -> FloatArray | None:
-        """Newton on the field with obstacle terms scaled by s, from p; None when it does
-        not converge to a stable point within 0.1 x extent."""
-        start = complex(p[0], p[1])
-        z = np.array([start])
-        for _ in range(30):
-            w, al, be, _, _ = self._eval(z, s)
-            if float(np.abs(w[0])) <= target:
-                return np.array([z[0].real, z[0].imag]) if is_stable(al[0], be[0]) else None
-            d = newton_step(w, al, be)
-            if not np.isfinite(d[0]) or d[0] == 0:
-                return None
-            z = z + d
-            if abs(z[0] - start) > 0.1 * self.extent:
-                return None
-        return None
+        """The goal's own stable node (2,) or None: see
+        :func:`qhcore.sensed_critical.goal_node`."""
+        return _analysis.goal_node(self, steps)
 
     def equilibria_near(self, points: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_],
                                                           NDArray[np.int8]]:
-        """Newton from each point (P, 2) at once (where robots have stopped): the zero each
-        converges to (P, 2), whether it did (P,), and its kind as an index into
-        :data:`qhcore.critical.KINDS` (P,) (-1 where none)."""
-        sf = self.analysed()
-        pts, conv, _ = sf.refine(points)
-        code = np.full(pts.shape[0], -1, np.int8)
-        if conv.any():
-            kinds, _ = classify_many(sf.jacobian(pts[conv]))
-            code[conv] = [KINDS.index(k) for k in kinds]
-        return pts, conv, code
+        """Newton from each point (P, 2): see :func:`qhcore.sensed_critical.equilibria_near`."""
+        return _analysis.equilibria_near(self, points)
+
+    def refine(self, seeds: ArrayLike, max_iter: int = 60,
+               tol: float = 1e-11) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+        """Damped Newton from every seed (S, 2): see :func:`qhcore.sensed_critical.refine`."""
+        return _analysis.refine(self, seeds, max_iter, tol)
 
 
 
