@@ -31,9 +31,11 @@ critical point of these fields has a symmetric Jacobian (the harmonic part's J i
 symmetric and traceless, the goal and human terms are radial), so kinds change only
 through det J = 0: a branch keeps its kind, and a fold always joins a saddle to a node.
 
-The parameter is any scalar key of the scene's field by its dotted path (``field.k_t``,
-``obstacles.0.q``, ``obstacles.1.position.0``, ``goal.k``, ``human.position.1``);
-``field.k_t`` is varied on the compiled arrays, other keys through a validated scene.
+The parameter is any scalar key of the scene's field by its key path (:mod:`qhcore.keys`:
+``field.k_t``, ``obstacles[0].q`` or ``obstacles.0.q``, ``obstacles[1].position[0]``,
+``obstacles.q`` for every obstacle's at once, ``goal.k``, ``human.position[1]``), written
+back in the bracketed spelling (:attr:`Trace.parameter`); ``field.k_t`` is varied on the
+compiled arrays, other keys through a validated scene.
 
 >>> from qhcore.scene import resolve_scene
 >>> tr = trace_critical_points(resolve_scene("fig4_holonomic_go_round"), "field.k_t",
@@ -55,7 +57,8 @@ from numpy.typing import ArrayLike, NDArray
 from qhcore import _newton as nw
 from qhcore import critical as qc
 from qhcore.field import CompiledField, compile_field, jacobian, velocity
-from qhcore.scene import Scene, SceneError, parse_scene
+from qhcore.keys import KeyPath, KeyPathError, scene_value, with_value
+from qhcore.scene import Scene, SceneError
 from qhcore.types import Bounds
 
 __all__ = [
@@ -84,25 +87,25 @@ _FIELD_ROOTS = ("field", "goal", "obstacles", "human")
 class ParameterFamily:
     """The compiled fields of ``scene`` as the scalar key ``path`` takes values.
 
-    ``path`` is a dotted path into the scene's keys (list indices as numbers). Raises
-    :class:`~qhcore.scene.SceneError` (one line naming the key) when it names nothing,
-    something that is not a number, or a key that does not change the field.
+    ``path`` is a scene key path (:mod:`qhcore.keys`: ``obstacles[0].q`` or
+    ``obstacles.0.q``; ``obstacles.q`` is every obstacle's q at once); :attr:`path` is its
+    canonical spelling. Raises :class:`~qhcore.scene.SceneError` (one line naming the key)
+    when it names nothing, something that is not a number, or a key that does not change
+    the field.
     """
 
     def __init__(self, scene: Scene, path: str) -> None:
         self.scene = scene
-        self.path = path
-        self._keys = _parse_path(scene, path)
+        self._key = _parameter_key(scene, path)
+        self.path = str(self._key)
+        """The key path, as :mod:`qhcore.keys` writes it (``obstacles[0].q``)."""
         self._base = compile_field(scene)
         self._cache: dict[float, CompiledField] = {}
 
     @property
     def base_value(self) -> float:
-        """The key's value in the scene itself."""
-        node: Any = self.scene.model_dump(mode="python")
-        for k in self._keys:
-            node = node[k]
-        return float(node)
+        """The key's value in the scene itself (the first item's, for every item)."""
+        return scene_value(self.scene, self._key)
 
     def field(self, value: float) -> CompiledField:
         """The compiled field with the key at ``value``; a SceneError names a value the
@@ -113,14 +116,8 @@ class ParameterFamily:
         hit = self._cache.get(value)
         if hit is not None:
             return hit
-        data = self.scene.model_dump(mode="python")
-        node: Any = data
-        for k in self._keys[:-1]:
-            if isinstance(node[k], tuple):
-                node[k] = list(node[k])
-            node = node[k]
-        node[self._keys[-1]] = value
-        scene = parse_scene(data, f"--range ({self.path} = {value:.10g})")
+        scene = with_value(self.scene, self._key, value,
+                           f"--range ({self.path} = {value:.10g})")
         out = compile_field(scene)
         if len(self._cache) > 64:
             self._cache.clear()
@@ -128,40 +125,34 @@ class ParameterFamily:
         return out
 
 
-def _parse_path(scene: Scene, path: str) -> list[str | int]:
-    parts = path.split(".")
-    if not path or any(p == "" for p in parts):
-        raise SceneError(f"--param: {path!r}: expected a dotted key such as field.k_t")
-    if parts[0] not in _FIELD_ROOTS:
-        raise SceneError(f"--param: {path}: not a key of the field (one of "
+_FIELDLESS = {"goal": ("radius",), "obstacles": ("radius", "shape")}
+"""Keys of those tables that do not change the field (the field does not know the bodies)."""
+_HUMAN_FIELD_KEYS = ("position", "follow_distance", "safety_distance", "attraction_gain",
+                     "attraction_k", "repulsion")
+"""The human's keys that change the field."""
+
+
+def _parameter_key(scene: Scene, path: str) -> KeyPath:
+    try:
+        key = KeyPath.parse(path)
+    except KeyPathError:
+        raise SceneError(f"--param: {str(path)[:80]!r}: expected a dotted key such as "
+                         "field.k_t or obstacles[0].q") from None
+    if key.section not in _FIELD_ROOTS:
+        raise SceneError(f"--param: {key}: not a key of the field (one of "
                          f"{', '.join(r + '.*' for r in _FIELD_ROOTS)})")
-    node: Any = scene.model_dump(mode="python")
-    keys: list[str | int] = []
-    for p in parts:
-        if isinstance(node, dict):
-            if p not in node:
-                raise SceneError(f"--param: {path}: the scene has no key {p!r} there")
-            keys.append(p)
-            node = node[p]
-        elif isinstance(node, list | tuple):
-            if not p.isdigit() or int(p) >= len(node):
-                raise SceneError(f"--param: {path}: {p!r} is not an index below {len(node)}")
-            keys.append(int(p))
-            node = node[int(p)]
-        else:
-            raise SceneError(f"--param: {path}: {p!r} goes below a number")
-    if isinstance(node, bool) or not isinstance(node, int | float):
-        raise SceneError(f"--param: {path}: not a number (a {type(node).__name__})")
-    if parts[0] == "human" and parts[1:2] not in (["position"], ["follow_distance"],
-                                                  ["safety_distance"], ["attraction_gain"],
-                                                  ["attraction_k"], ["repulsion"]):
-        raise SceneError(f"--param: {path}: does not change the field")
-    if parts[0] == "goal" and parts[1:2] == ["radius"]:
-        raise SceneError(f"--param: {path}: does not change the field")
-    if parts[0] == "obstacles" and parts[2:3] in (["radius"], ["shape"]):
-        raise SceneError(f"--param: {path}: does not change the field (the field does "
-                         "not know the bodies)")
-    return keys
+    try:
+        scene_value(scene, key)
+    except KeyPathError as err:
+        raise SceneError(f"--param: {err}") from None
+    name = next((p for p in key.parts[1:] if isinstance(p, str)), None)
+    if key.section == "human" and name not in _HUMAN_FIELD_KEYS:
+        raise SceneError(f"--param: {key}: does not change the field")
+    if name in _FIELDLESS.get(key.section, ()):
+        raise SceneError(f"--param: {key}: does not change the field"
+                         + (" (the field does not know the bodies)"
+                            if key.section == "obstacles" else ""))
+    return key
 
 
 # --------------------------------------------------------------------------- results
@@ -233,6 +224,7 @@ class Trace:
     """Every critical point's path over a parameter range."""
 
     parameter: str
+    """The key path varied, bracketed (``obstacles[0].q``: :mod:`qhcore.keys`)."""
     range: tuple[float, float]
     branches: tuple[Branch, ...]
     events: tuple[TraceEvent, ...]
@@ -776,7 +768,7 @@ def trace_critical_points(
         if br.ends is None:
             br.ends = "range"
     _add_known(ctx, known, values, branches, match_r)
-    return _finish(ctx, branches, parameter, (lo, hi), steps, searches)
+    return _finish(ctx, branches, family.path, (lo, hi), steps, searches)
 
 
 def _follow(ctx: _Ctx, t0: float, z0: complex, sign: float, kind: str,

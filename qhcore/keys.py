@@ -9,8 +9,9 @@ how a path is written back (:meth:`KeyPath.__str__`)::
     goal.position[0]           the goal's x (also ``goal.position.0``)
     obstacles.q                every obstacle's q at once (a study's parameter)
 
-``trace --param``, a study's ``[parameters]`` and the sandbox's panel all name keys this
-way. :func:`with_value` returns the edited scene, validated again (scenes are frozen).
+``trace --param`` (:class:`qhcore.continuation.ParameterFamily`) and a study's
+``[parameters]`` (:func:`qhcore.study.apply_parameter`) read keys this way and print them
+bracketed. :func:`with_value` returns the edited scene, validated again (scenes are frozen).
 
 >>> str(KeyPath.parse("obstacles.0.q")), str(KeyPath.parse("goal.position[1]"))
 ('obstacles[0].q', 'goal.position[1]')
@@ -108,8 +109,9 @@ class KeyPath:
                 if isinstance(node, list | tuple):
                     if isinstance(part, int):
                         if part >= len(node):
-                            raise KeyPathError(f"{self}: {_where(self, depth)} has "
-                                               f"{len(node)} items (index {part})")
+                            raise KeyPathError(f"{self}: {part} is not an index below "
+                                               f"{len(node)} ({_where(self, depth)} has "
+                                               f"{len(node)} items)")
                         new_paths.append((*path, part))
                         new_nodes.append(node[part])
                         continue
@@ -124,8 +126,8 @@ class KeyPath:
                         new_nodes.append(item[part])
                     continue
                 if not isinstance(node, dict):
-                    raise KeyPathError(f"{self}: {_where(self, depth)} is a number, "
-                                       "not a table")
+                    raise KeyPathError(f"{self}: {part!r} goes below a number "
+                                       f"({_where(self, depth)} is a number, not a table)")
                 if isinstance(part, int) or part not in node:
                     what = f"index {part}" if isinstance(part, int) else f"key {part!r}"
                     there = f" in {_where(self, depth)}" if depth else ""

@@ -330,3 +330,19 @@ def test_a_fold_where_the_humans_term_jumps_is_an_event_located_by_the_steps() -
     for k in (i, j):
         assert tr.branches[k].values[-1] == pytest.approx(stepped[0].value, abs=1e-6)
     assert all(e.exact for e in tr.events if e is not stepped[0])
+
+
+def test_both_spellings_of_a_key_trace_the_same_and_print_bracketed() -> None:
+    scene = resolve_scene("fig4_holonomic_go_round")
+    dotted, bracketed = ParameterFamily(scene, "obstacles.0.q"), ParameterFamily(
+        scene, "obstacles[0].q")
+    assert dotted.path == bracketed.path == "obstacles[0].q"
+    assert dotted.base_value == bracketed.base_value == scene.obstacles[0].q
+    np.testing.assert_array_equal(dotted.field(0.35).q, bracketed.field(0.35).q)
+    assert dotted.field(0.35).q.tolist() == [0.35, scene.obstacles[1].q]
+    every = ParameterFamily(scene, "obstacles.q")
+    assert every.field(0.1).q.tolist() == [0.1, 0.1]
+    a = trace_critical_points(scene, "obstacles.0.q", (0.2, 0.3), steps=4)
+    b = trace_critical_points(scene, "obstacles[0].q", (0.2, 0.3), steps=4)
+    assert a.parameter == b.parameter == "obstacles[0].q"
+    assert trace_to_json(a) == trace_to_json(b)
