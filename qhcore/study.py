@@ -26,11 +26,12 @@ A study file (``.toml`` or ``.json``; unknown keys are errors)::
     nx = 3
     ny = 2
 
-A parameter is any scalar scene key by its dotted path: ``field.k_t``,
-``robot.sensor_range``, ``goal.k_g``, ``obstacles.q`` (every obstacle),
-``obstacles[1].radius`` (one obstacle). A path is checked by building the scene with each
-of its values, so a key the scene model gains (``robot.sensor_noise``) works as soon as it
-exists.
+A parameter is any scalar key of a scene table by its key path (:mod:`qhcore.keys`):
+``field.k_t``, ``robot.sensor_range``, ``goal.k_g``, ``obstacles.q`` (every obstacle),
+``obstacles[1].radius`` or ``obstacles.1.radius`` (one obstacle; the table, the summary and
+the plot name it ``obstacles[1].radius``). A path is checked by building the scene with
+each of its values, so a key the scene model gains (``robot.sensor_noise``) works as soon
+as it exists.
 
 Seeds: everything random is drawn from ``numpy.random.SeedSequence([seed, stream, ...ids])``
 with the ids of what is drawn (the scene, the start), never from the order of execution:
@@ -78,6 +79,7 @@ from scipy.special import ndtri
 from qhcore import sim
 from qhcore._models import Finite, Frozen, NonNegative, Positive, Vec2, finite, one_line
 from qhcore.field import surface_distance
+from qhcore.keys import KeyPath, KeyPathError
 from qhcore.outcomes import OUTCOMES, STUCK_KINDS, StuckKind
 from qhcore.scene import (
     Scene,
@@ -109,6 +111,7 @@ __all__ = [
     "list_shipped_studies",
     "load_study",
     "noise_seed",
+    "parameter_key",
     "parse_study",
     "plan_study",
     "resolve_study",
@@ -228,15 +231,47 @@ ParameterValues = Annotated[list[float | None], BeforeValidator(_values), WithJs
                         "num": {"type": "integer", "minimum": 1}}},
     ]})]
 
-_PATH = re.compile(r"^(field|goal|robot|human|simulation|obstacles(?:\[(\d+)\])?)\.([A-Za-z_]\w*)$")
-_PATH_HELP = "expected SECTION.KEY (field.k_t, robot.sensor_range, obstacles.q, obstacles[0].q)"
+_SECTIONS = ("field", "goal", "robot", "human", "simulation", "obstacles")
+_PATH = re.compile(r"^(field|goal|robot|human|simulation|obstacles(?:\[\d+\]|\.\d+)?)"
+                   r"\.[A-Za-z_][A-Za-z0-9_]*$")
+"""The shape of a parameter's key path (the JSON Schema's; :func:`parameter_key` reads it)."""
+_PATH_HELP = ("expected SECTION.KEY (field.k_t, robot.sensor_range, obstacles.q, "
+              "obstacles[0].q or obstacles.0.q)")
+
+
+def parameter_key(path: str) -> KeyPath:
+    """A study parameter's key path: ``SECTION.KEY`` (``field.k_t``, ``obstacles.q`` for
+    every obstacle) or one obstacle's ``obstacles[i].KEY`` (also ``obstacles.i.KEY``).
+
+    Raises ``ValueError`` (the expected shape) for any other path.
+
+    >>> str(parameter_key("obstacles.1.q")), str(parameter_key("robot.sensor_range"))
+    ('obstacles[1].q', 'robot.sensor_range')
+    """
+    try:
+        key = KeyPath.parse(path)
+    except KeyPathError:
+        raise ValueError(_PATH_HELP) from None
+    parts = key.parts
+    if not ((len(parts) == 2 and parts[0] in _SECTIONS and isinstance(parts[1], str))
+            or (len(parts) == 3 and parts[0] == "obstacles" and isinstance(parts[1], int)
+            and isinstance(parts[2], str))):
+        raise ValueError(_PATH_HELP)
+    return key
 
 
 def _paths(v: dict[str, list[float | None]]) -> dict[str, list[float | None]]:
-    for key in v:
-        if not _PATH.match(key):
-            raise ValueError(f"{key}: {_PATH_HELP}")
-    return v
+    """The parameters with their keys in the canonical spelling (``obstacles[0].q``)."""
+    out: dict[str, list[float | None]] = {}
+    for key, values in v.items():
+        try:
+            canonical = str(parameter_key(key))
+        except ValueError as err:
+            raise ValueError(f"{key}: {err}") from None
+        if canonical in out:
+            raise ValueError(f"{key}: names the same key as an earlier one ({canonical})")
+        out[canonical] = values
+    return out
 
 
 class Family(Frozen):
@@ -329,8 +364,9 @@ class Study(Frozen):
     family: Family | None = None
     parameters: Annotated[dict[str, ParameterValues], AfterValidator(_paths), Field(
         json_schema_extra={"propertyNames": {"pattern": _PATH.pattern}})] = {}  # noqa: RUF012
-    """Dotted scene key -> values; the study runs their Cartesian product (file order, the
-    last key varying fastest). The first key is the plot's x axis."""
+    """Scene key path (SECTION.KEY, or obstacles[i].KEY also written obstacles.i.KEY) ->
+    values; the study runs their Cartesian product (file order, the last key varying
+    fastest). The first key is the plot's x axis. Keys are kept as obstacles[i].KEY."""
     starts: Starts = SceneStart()
     duration: Positive | None = None
     """Simulated time per run, s (default: the scene's [simulation], else 30)."""
@@ -438,22 +474,22 @@ def write_json_schema(path: Path | None = None) -> None:
 
 def apply_parameter(data: dict[str, Any], path: str, value: float | None) -> None:
     """Set the scalar key ``path`` (``robot.sensor_range``, ``obstacles.q``,
-    ``obstacles[1].q``) in a scene dict (``Scene.model_dump()``), in place.
+    ``obstacles[1].q`` or ``obstacles.1.q``: :func:`parameter_key`) in a scene dict
+    (``Scene.model_dump()``), in place; ``None`` unsets an optional key.
 
     Raises ``ValueError("problem")`` when the path cannot be set; a key the scene model
     does not know is set anyway (validating the scene then reports it).
     """
-    m = _PATH.match(path)
-    if m is None:
-        raise ValueError(_PATH_HELP)
-    section, index, key = m.group(1).split("[")[0], m.group(2), m.group(3)
+    parts = parameter_key(path).parts
+    section, key = str(parts[0]), str(parts[-1])
+    index = parts[1] if len(parts) == 3 else None
     if section == "obstacles":
         obstacles = data.get("obstacles") or []
         if not obstacles:
             raise ValueError("the scene has no obstacles")
-        if index is not None and int(index) >= len(obstacles):
+        if isinstance(index, int) and index >= len(obstacles):
             raise ValueError(f"the scene has {len(obstacles)} obstacles")
-        targets = obstacles if index is None else [obstacles[int(index)]]
+        targets = obstacles if not isinstance(index, int) else [obstacles[index]]
     else:
         target = data.get(section)
         if target is None:

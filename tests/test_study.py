@@ -158,6 +158,31 @@ def test_apply_parameter_to_all_or_one_obstacle() -> None:
     assert data["simulation"]["dt"] == 0.05
 
 
+
+def test_both_spellings_of_a_key_are_read_and_kept_bracketed() -> None:
+    import re
+
+    s = study(parameters={"obstacles.1.q": [0.1, 0.3], "obstacles[0].radius": [0.05]})
+    assert list(s.parameters) == ["obstacles[1].q", "obstacles[0].radius"]
+    p = st.plan_study(s, "s.toml")
+    assert p.keys == ("obstacles[1].q", "obstacles[0].radius")
+    unit = next(u for t in p.tasks for u in t.units if u.point_id == 1)
+    assert [o.q for o in unit.scene.obstacles] == [p.scenes[0].obstacles[0].q, 0.3]
+    data = resolve_scene("fig4_holonomic_go_round").model_dump(mode="json")
+    st.apply_parameter(data, "obstacles.1.q", 0.25)
+    assert data["obstacles"][1]["q"] == 0.25
+    with pytest.raises(st.StudyError, match=r"parameters\.obstacles\[0\]\.q: names the same "):
+        study(parameters={"obstacles.0.q": [0.1], "obstacles[0].q": [0.2]})
+    # The schema's pattern reads the same keys as the model.
+    pattern = re.compile(st.study_json_schema()["properties"]["parameters"]["propertyNames"][
+        "pattern"])
+    for key in ("field.k_t", "obstacles.q", "obstacles[3].q", "obstacles.3.q", "simulation.dt"):
+        assert pattern.match(key) and st.parameter_key(key)
+    for key in ("k_t", "robot.sensor_range.x", "obstacles[3]", "field.0", "obstacles.x.q"):
+        assert not pattern.match(key)
+        with pytest.raises(ValueError, match=r"expected SECTION\.KEY"):
+            st.parameter_key(key)
+
 # --- families and starts --------------------------------------------------------------------
 
 FAMILY = {"base": "fig4_holonomic_go_round", "scenes": 30, "obstacles": [2, 3], "q": [0.1, 0.3],
