@@ -65,7 +65,10 @@ def test_lint_rule_keeps_front_end_out_of_qhcore(module: str) -> None:
 
 
 def test_importing_qhcore_loads_no_front_end() -> None:
-    modules = sorted(p.stem for p in (ROOT / "qhcore").glob("*.py") if p.stem != "__init__")
+    modules = sorted(".".join(p.relative_to(ROOT / "qhcore").with_suffix("").parts)
+                     for p in (ROOT / "qhcore").rglob("*.py")
+                     if p.stem not in ("__init__", "__main__"))
+    assert "study.plan" in modules
     code = (
         "import importlib, sys\n"
         f"for m in {modules!r}: importlib.import_module('qhcore.' + m)\n"
