@@ -108,6 +108,9 @@ class KeyPath:
             for path, node in zip(paths, nodes, strict=True):
                 if isinstance(node, list | tuple):
                     if isinstance(part, int):
+                        if not node:
+                            raise KeyPathError(f"{self}: the scene has no "
+                                               f"{_where(self, depth)}")
                         if part >= len(node):
                             raise KeyPathError(f"{self}: {part} is not an index below "
                                                f"{len(node)} ({_where(self, depth)} has "
@@ -156,9 +159,31 @@ def _scalar_paths(scene_data: dict[str, Any], path: KeyPath) -> list[tuple[Part,
 
 
 def scene_value(scene: Scene, path: str | KeyPath) -> float:
-    """The number a key path names (the first item's, for a path over every item).
+    """The number a key path names in a scene.
 
-    Raises :class:`KeyPathError` when the path names nothing or no number."""
+    Parameters
+    ----------
+    scene
+        The scene.
+    path
+        A key path, either spelling (``obstacles[1].q``, ``obstacles.1.q``); over every item
+        (``obstacles.q``) the first item's.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    KeyPathError
+        When the path names nothing or no number.
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> scene_value(resolve_scene("fig4_holonomic_go_round"), "obstacles.1.position.0")
+    0.1
+    """
     kp = path if isinstance(path, KeyPath) else KeyPath.parse(path)
     data = scene.model_dump(mode="python")
     node: Any = data
@@ -181,10 +206,38 @@ def set_in(data: dict[str, Any], path: str | KeyPath, value: Any) -> None:
 
 def with_value(scene: Scene, path: str | KeyPath, value: float,
                source: str = "<edit>") -> Scene:
-    """A new scene with the number(s) a path names at ``value``, validated again.
+    """A new scene with the number(s) a path names at ``value``, validated again (scenes are
+    frozen).
 
-    Raises :class:`KeyPathError` for a path that names nothing and
-    :class:`~qhcore.scene.SceneError` (naming the key) for a value the scene refuses."""
+    Parameters
+    ----------
+    scene
+        The scene.
+    path
+        A key path, either spelling; over every item (``obstacles.q``) every item's.
+    value
+        The new number.
+    source
+        What an error names the edit.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    KeyPathError
+        For a path that names nothing.
+    SceneError
+        Naming the key, for a value the scene refuses.
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> [o.q for o in with_value(resolve_scene("fig4_holonomic_go_round"), "obstacles.q",
+    ...                          0.3).obstacles]
+    [0.3, 0.3]
+    """
     data = scene.model_dump(mode="python")
     set_in(data, path, value)
     return parse_scene(data, source)
