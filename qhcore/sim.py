@@ -10,7 +10,8 @@ API (pure functions over frozen values; nothing is mutated, no module state)::
     state = place_human(world, state, (x, y))   # the human dragged (walks on from there)
     state = place_robot(state, (x, y), index=0) # the robot dragged (outcome cleared)
     u     = robot_command(world, state)         # (M, 2) command each robot sees now
-    res   = simulate(world, duration, dt, progress=None)  # RunResult: final state, trajectory
+    res   = simulate(world, duration, dt, progress=None)  # RunResult: one robot's run
+    many  = simulate_many(world, starts, duration, dt)     # BatchResult: every robot's outcome
     bm    = basin_map(world, resolution, duration, dt, progress=None)  # BasinResult (batched)
     summary(world, state)                       # the contract's JSON dict for robot 0
     kinds = stuck_kinds(world, state)           # saddle / trap / short_of_goal per robot
@@ -87,6 +88,7 @@ from qhcore.outcomes import (
     STUCK,
     STUCK_KINDS,
     TIMEOUT,
+    Outcome,
     StuckKind,
 )
 from qhcore.sensed import SensedField
@@ -103,6 +105,7 @@ __all__ = [
     "STUCK_KIND_NAMES",
     "TIMEOUT",
     "BasinResult",
+    "BatchResult",
     "RunResult",
     "SimState",
     "StuckKinds",
@@ -120,6 +123,7 @@ __all__ = [
     "select",
     "sensed_velocity",
     "simulate",
+    "simulate_many",
     "step",
     "stuck_kinds",
     "summary",
@@ -507,14 +511,47 @@ class RunResult:
 def simulate(world: World, duration: float, dt: float, state: SimState | None = None,
              *, stop_when_done: bool = True,
              progress: Callable[[float], None] | None = None) -> RunResult:
-    """Run robot 0 (and the human) for ``duration`` s in steps of ``dt`` s.
+    """Run one robot (and the human) for ``duration`` s in steps of ``dt`` s.
 
-    The run stops early at "reached_goal" or "collision" (unless ``stop_when_done`` is
-    False). A "stuck" outcome is latched with its time but the run goes on to the end, so
-    the final position is where the robot is caught. An open run ends as "timeout".
-    ``progress(fraction)`` is called every :data:`PROGRESS_STEPS` steps. The trajectory
-    is kept in arrays allocated once (64 bytes a step: 10^7 steps once took 4 GB as lists)."""
+    Parameters
+    ----------
+    world
+        The world (:func:`build_world`).
+    duration, dt
+        Simulated time and the fixed step, s.
+    state
+        Where to start (default: the scene's robot at rest, :func:`initial_state`); it
+        must hold one robot (:func:`simulate_many` runs many).
+    stop_when_done
+        Stop early at "reached_goal" or "collision". A "stuck" outcome is latched with its
+        time but the run goes on to the end, so the final position is where the robot is
+        caught. An open run ends as "timeout".
+    progress
+        Called with the fraction done every :data:`PROGRESS_STEPS` steps.
+
+    Returns
+    -------
+    RunResult
+        The final state and the trajectory, kept in arrays allocated once (64 bytes a
+        step: 10^7 steps once took 4 GB as lists).
+
+    Raises
+    ------
+    ValueError
+        For a state of more than one robot (only the first would be followed).
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> w = build_world(resolve_scene("fig4_holonomic_trapped_kt0"))
+    >>> r = simulate(w, 20.0, 0.02)
+    >>> summary(w, r.final)["outcome"], round(float(r.pose[-1, 1]), 2)  # the saddle
+    ('stuck', -0.64)
+    """
     st = initial_state(world) if state is None else state
+    if st.n != 1:
+        raise ValueError(f"simulate runs one robot, the state has {st.n}: use "
+                         "simulate_many for many")
     n_steps = max(1, round(duration / dt))
     ts = np.empty(n_steps + 1)
     poses = np.empty((n_steps + 1, 4))
@@ -569,13 +606,38 @@ class BasinResult:
 def basin_map(world: World, resolution: int, duration: float, dt: float,
               progress: Callable[[float], None] | None = None,
               chunk: int = 50, batch: int | None = None) -> BasinResult:
-    """Start a robot at every node of a ``resolution x resolution`` grid over the bounds
-    (heading as in the scene), run them all, and record each one's outcome and time.
+    """The outcome of a robot started at every node of a grid over the bounds.
 
-    Robots run in batches of at most ``batch`` (default: :data:`BASIN_BATCH_TERMS` /
-    (obstacles + 1)), each robot keyed by its index, so the map is the same whatever the
-    batches. Finished robots are dropped every ``chunk`` steps; ``progress(fraction)`` is
-    called after each chunk."""
+    Robots run in batches of at most ``batch`` through :func:`simulate_many`, each robot
+    keyed by its index, so the map is the same whatever the batches.
+
+    Parameters
+    ----------
+    world
+        The world (:func:`build_world`); every robot heads as the scene's.
+    resolution
+        Starts per side.
+    duration, dt
+        Simulated time and the fixed step, s.
+    progress
+        Called with the fraction done after each chunk.
+    chunk
+        Steps between drop-outs of finished robots.
+    batch
+        Robots stepped at once (default: :data:`BASIN_BATCH_TERMS` / (obstacles + 1)).
+
+    Returns
+    -------
+    BasinResult
+        ``outcome`` and ``time`` (resolution, resolution), indexed [iy, ix].
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> bm = basin_map(build_world(resolve_scene("fig4_holonomic_trapped_kt0")), 3, 20.0, 0.05)
+    >>> sum(bm.counts().values())
+    9
+    """
     (x0, y0), (x1, y1) = world.bounds
     xs = np.linspace(x0, x1, resolution)
     ys = np.linspace(y0, y1, resolution)
@@ -588,33 +650,161 @@ def basin_map(world: World, resolution: int, duration: float, dt: float,
     size = -(-n // n_batches)  # batches of equal size
     outcome = np.empty(n, np.int8)
     otime = np.empty(n)
-    n_steps = max(1, round(duration / dt))
     for b in range(n_batches):
         ids = np.arange(b * size, min(n, (b + 1) * size))
-        state = initial_state(world, starts[ids], robot_ids=ids)
-        outcome[ids] = state.outcome
-        otime[ids] = state.outcome_time
-        active = ids[state.outcome == RUNNING]
-        state = select(state, np.flatnonzero(state.outcome == RUNNING))
-        done = 0
-        while done < n_steps and active.size:
-            for _ in range(min(chunk, n_steps - done)):
-                state = step(world, state, dt)
-            done += min(chunk, n_steps - done)
-            fin = state.outcome != RUNNING
-            outcome[active[fin]] = state.outcome[fin]
-            otime[active[fin]] = state.outcome_time[fin]
-            keep = np.flatnonzero(~fin)
-            active = active[keep]
-            state = select(state, keep)
+
+        def batch_progress(fraction: float, b: int = b) -> None:
             if progress is not None:
-                progress((b + done / n_steps) / n_batches)
-        outcome[active] = TIMEOUT
-        otime[active] = state.t
+                progress((b + fraction) / n_batches)
+
+        part = simulate_many(world, starts[ids], duration, dt, robot_ids=ids, check_every=chunk,
+                             progress=batch_progress)
+        outcome[ids] = part.outcome
+        otime[ids] = part.time
         if progress is not None:
             progress((b + 1) / n_batches)
     return BasinResult(xs=xs, ys=ys, outcome=outcome.reshape(resolution, resolution),
                        time=otime.reshape(resolution, resolution))
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """Every robot's run of :func:`simulate_many`; arrays over the M robots, in the order
+    of their starts."""
+
+    starts: FloatArray
+    """(M, 2) start positions, units."""
+    outcome: NDArray[np.int8]
+    """(M,) each robot's outcome code (:data:`STATUS_NAMES`; never ``RUNNING``)."""
+    time: FloatArray
+    """(M,) when it happened, s (the end of the run for a timeout)."""
+    final_position: FloatArray
+    """(M, 2) where each robot was when its outcome was recorded (at most ``check_every``
+    steps after it happened: a stuck robot is still caught there) or at the end, units."""
+    min_clearance: FloatArray
+    """(M,) smallest footprint-to-obstacle gap, units (inf with no obstacle)."""
+    stuck: StuckKinds | None
+    """Why each stuck robot is stuck (:func:`stuck_kinds`, where it was recorded), with
+    ``stuck_kinds=True``; else None."""
+    robot_steps: int
+    """Robot-steps stepped (finished robots drop out)."""
+    trajectory: FloatArray | None = None
+    """(S + 1, M, 2) every robot's position at every step from the start (nan after it was
+    recorded finished), with ``trajectories=True``; else None."""
+
+    @property
+    def n(self) -> int:
+        return int(self.outcome.shape[0])
+
+    def names(self) -> list[Outcome]:
+        """Each robot's outcome by name (:data:`qhcore.outcomes.OUTCOMES`)."""
+        return [OUTCOMES[c - 1] for c in self.outcome.tolist()]
+
+    def counts(self) -> dict[Outcome, int]:
+        """How many robots had each outcome (every outcome, zeros included)."""
+        return {name: int((self.outcome == code).sum())
+                for code, name in enumerate(OUTCOMES, start=1)}
+
+
+def simulate_many(world: World, starts: ArrayLike, duration: float, dt: float, *,
+                  robot_ids: ArrayLike | None = None, heading_rad: float | None = None,
+                  check_every: int = 25, stuck_kinds: bool = False,
+                  trajectories: bool = False,
+                  progress: Callable[[float], None] | None = None) -> BatchResult:
+    """Run a robot from each of ``starts`` (all at once, vectorised) and return every
+    robot's outcome.
+
+    Parameters
+    ----------
+    world
+        The world (:func:`build_world`); the human, if any, is shared by all robots.
+    starts
+        (M, 2) start positions, units. A start inside an obstacle is a collision at t = 0.
+    duration, dt
+        Simulated time and the fixed step, s.
+    robot_ids
+        (M,) each robot's id, which keys its sensor noise (default 0..M-1): a robot with
+        the same id runs the same whatever the others (see :func:`initial_state`).
+    heading_rad
+        The robots' start heading (default the scene's).
+    check_every
+        Steps between the checks that record and drop finished robots: a robot's outcome
+        and time are those latched by :func:`step` (to the step); its final position is
+        where it was at the check after.
+    stuck_kinds
+        Classify every stuck robot where it was recorded (:func:`stuck_kinds`).
+    trajectories
+        Keep every robot's position at every step (memory: 16 x (S + 1) x M bytes).
+    progress
+        Called with the fraction of the steps done after each check.
+
+    Returns
+    -------
+    BatchResult
+        Every robot's outcome, time, final position and clearance (robots still running
+        at the end are "timeout").
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> w = build_world(resolve_scene("fig4_holonomic_trapped_kt0"))
+    >>> res = simulate_many(w, [[0.0, -1.5], [0.4, -1.5], [0.1, 0.0]], 30.0, 0.02)
+    >>> res.names()  # on the axis: the saddle; off it: round; in an obstacle
+    ['stuck', 'reached_goal', 'collision']
+    """
+    p = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
+    state = initial_state(world, p, heading_rad=heading_rad, robot_ids=robot_ids)
+    m = state.n
+    outcome = state.outcome.copy()
+    otime = state.outcome_time.copy()
+    clear = state.min_clearance.copy()
+    final = state.position.copy()
+    code = np.zeros(m, np.int8)
+    equilibrium = np.full((m, 2), np.nan)
+    goal_miss = np.full(m, np.nan)
+    n_steps = max(1, round(duration / dt))
+    traj = None
+    if trajectories:
+        traj = np.full((n_steps + 1, m, 2), np.nan)
+        traj[0] = state.position
+    active = np.flatnonzero(outcome == RUNNING)
+    state = select(state, active)
+    done, robot_steps = 0, 0
+    while done < n_steps and active.size:
+        k = min(check_every, n_steps - done)
+        for i in range(k):
+            state = step(world, state, dt)
+            if traj is not None:
+                traj[done + i + 1, active] = state.position
+        robot_steps += k * active.size
+        done += k
+        fin = state.outcome != RUNNING
+        if fin.any():
+            idx = active[fin]
+            outcome[idx] = state.outcome[fin]
+            otime[idx] = state.outcome_time[fin]
+            clear[idx] = state.min_clearance[fin]
+            final[idx] = state.position[fin]
+            stuck = np.flatnonzero(fin & (state.outcome == STUCK))
+            if stuck_kinds and stuck.size:
+                kinds = _stuck_kinds(world, select(state, stuck))
+                code[active[stuck]] = kinds.code
+                equilibrium[active[stuck]] = kinds.equilibrium
+                goal_miss[active[stuck]] = kinds.goal_miss
+            keep = np.flatnonzero(~fin)
+            active = active[keep]
+            state = select(state, keep)
+        if progress is not None:
+            progress(done / n_steps)
+    outcome[active] = TIMEOUT
+    otime[active] = state.t
+    clear[active] = state.min_clearance
+    final[active] = state.position
+    return BatchResult(
+        starts=p.copy(), outcome=outcome, time=otime, final_position=final,
+        min_clearance=clear, robot_steps=robot_steps, trajectory=traj,
+        stuck=StuckKinds(code=code, equilibrium=equilibrium, goal_miss=goal_miss)
+        if stuck_kinds else None)
 
 
 STUCK_KIND_NAMES: tuple[StuckKind | None, ...] = (None, *STUCK_KINDS)
@@ -685,12 +875,32 @@ def stuck_kinds(world: World, state: SimState) -> StuckKinds:
     return StuckKinds(code=code, equilibrium=eq, goal_miss=miss)
 
 
+_stuck_kinds = stuck_kinds  # (simulate_many's flag of that name shadows it)
+
+
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
 def summary(world: World, state: SimState, index: int = 0) -> dict[str, Any]:
-    """The ``simulate --json`` document (DESIGN.md contract) for robot ``index``."""
+    """The ``simulate --json`` document (``docs/design.md``, "Public contract") for one robot.
+
+    Parameters
+    ----------
+    world
+        The world it ran in.
+    state
+        The final state (:attr:`RunResult.final`).
+    index
+        Which robot of the state.
+
+    Returns
+    -------
+    dict
+        ``outcome`` (:data:`qhcore.outcomes.OUTCOMES`), ``time``, ``final_position``,
+        ``final_speed``, ``min_clearance``, ``collisions``, ``human`` (metrics or None), and
+        extra keys (``stuck_kind``, ``goal_miss``, ``model``, ``k_t``, ...).
+    """
     code = int(state.outcome[index])
     out: dict[str, Any] = {
         "outcome": STATUS_NAMES[code] if code else "timeout",

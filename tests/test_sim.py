@@ -289,6 +289,62 @@ def test_basin_axis_starts_are_stuck_at_k_t_0() -> None:
     assert sim.STATUS_NAMES[bm.outcome[0, 0]] == "reached_goal"
 
 
+
+# --- many robots ----------------------------------------------------------------------------
+
+def test_simulate_many_gives_every_robots_outcome_as_single_runs_do() -> None:
+    """Every robot of a batch ends as it does alone (outcome and time to the step), the
+    trapped one at the saddle; a start inside an obstacle is a collision at t = 0."""
+    world = _world("fig4_holonomic_trapped_kt0")
+    starts = np.array([[0.0, -1.5], [0.4, -1.5], [-0.5, -1.2], [0.1, 0.0], [0.3, -0.3]])
+    res = sim.simulate_many(world, starts, 30.0, 0.02, check_every=10)
+    assert res.n == 5 and not np.any(res.outcome == sim.RUNNING)
+    for i, p in enumerate(starts):
+        single = sim.simulate(world, 30.0, 0.02, sim.initial_state(world, [p], robot_ids=[i]))
+        assert res.outcome[i] == single.final.outcome[0], i
+        assert res.time[i] == pytest.approx(single.final.outcome_time[0], abs=1e-9)
+    assert res.names()[:4] == ["stuck", "reached_goal", "reached_goal", "collision"]
+    assert res.time[3] == 0.0 and res.final_position[3].tolist() == [0.1, 0.0]
+    assert res.final_position[0] == pytest.approx([0.0, -0.64], abs=0.01)
+    assert res.counts() == {"reached_goal": int((res.outcome == sim.REACHED_GOAL).sum()),
+                            "stuck": 1, "collision": 1,
+                            "timeout": int((res.outcome == sim.TIMEOUT).sum())}
+    assert sum(res.counts().values()) == 5 and res.stuck is None and res.trajectory is None
+
+
+def test_simulate_many_times_out_open_runs_and_classifies_stuck_robots() -> None:
+    world = _world("fig4_holonomic_trapped_kt0")
+    short = sim.simulate_many(world, [[0.0, -1.5], [0.4, -1.5]], 1.0, 0.02)
+    assert short.names() == ["timeout", "timeout"] and short.time == pytest.approx([1.0, 1.0])
+    assert short.robot_steps == 2 * 50
+    res = sim.simulate_many(world, [[0.0, -1.5], [0.4, -1.5]], 30.0, 0.02, stuck_kinds=True)
+    assert res.stuck is not None and res.stuck.names() == ["saddle", None]
+    one = sim.simulate(world, 30.0, 0.02, sim.initial_state(world, [[0.0, -1.5]]))
+    assert sim.stuck_kinds(world, one.final).names() == ["saddle"]
+
+
+def test_simulate_many_keeps_trajectories_when_asked() -> None:
+    world = _world("fig4_holonomic_go_round")
+    starts = [[0.0, -1.5], [0.0, 0.99]]  # the second starts in the goal radius
+    res = sim.simulate_many(world, starts, 4.0, 0.02, trajectories=True, check_every=5)
+    assert res.trajectory is not None and res.trajectory.shape == (201, 2, 2)
+    assert res.trajectory[0].tolist() == starts
+    moving = sim.simulate(world, 4.0, 0.02, sim.initial_state(world, [starts[0]]))
+    np.testing.assert_array_equal(res.trajectory[:, 0], moving.pose[:, :2])
+    # Robot 1 is recorded at the first check (every 5 steps) after it arrived: nan after.
+    assert res.names()[1] == "reached_goal"
+    k = 5 * math.ceil(round(res.time[1] / 0.02) / 5)
+    assert 0 < k < 200 and res.trajectory[k, 1].tolist() == res.final_position[1].tolist()
+    assert np.all(np.isfinite(res.trajectory[:k + 1, 1]))
+    assert np.all(np.isnan(res.trajectory[k + 1:, 1]))
+
+
+def test_simulate_refuses_many_robots() -> None:
+    world = _world("fig4_holonomic_go_round")
+    with pytest.raises(ValueError, match="simulate runs one robot, the state has 2: use "
+                                         "simulate_many"):
+        sim.simulate(world, 1.0, 0.02, sim.initial_state(world, [[0.0, -1.5], [0.3, -1.5]]))
+
 # --- random scenes --------------------------------------------------------------------------
 
 obstacle = st.fixed_dictionaries({

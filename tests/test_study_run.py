@@ -83,3 +83,23 @@ def test_stuck_kinds_come_from_the_sim() -> None:
     assert res.final.outcome[0] == sim.STUCK
     names, miss = st.stuck_kinds(world, res.final)
     assert names == ["saddle"] and np.isnan(miss[0])
+
+
+def test_run_study_runs_every_task_sorts_the_rows_and_summarises() -> None:
+    p = plan(parameters={"field.k_t": [0.0, 0.3]}, duration=6.0, dt=0.02, chunk_robots=2,
+             task_seconds=0.01, starts={"kind": "grid", "region": [[-0.6, -1.6], [0.6, -1.0]],
+                                        "nx": 3, "ny": 2})
+    calls: list[tuple[int, int]] = []
+    res = st.run_study(p, progress=lambda k, n: calls.append((k, n)))
+    assert calls == [(k, len(p.tasks)) for k in range(1, len(p.tasks) + 1)]
+    assert res.n_runs == p.n_runs == 12
+    keys = list(zip(res.columns["scene"], res.columns["point"], res.columns["start"],
+                    strict=True))
+    assert keys == sorted(keys)
+    assert list(res.columns)[:3] == ["scene", "point", "field.k_t"]
+    got = sorted(zip(*(res.columns[k] for k in ("scene", "point", "start", "seed", "outcome",
+                                                "time", "min_clearance", "final_x",
+                                                "final_y")), strict=True))
+    assert got == rows(p)
+    assert res.summary == st.summarize(p.keys, p.points, res.columns["point"],
+                                       res.columns["outcome"], res.columns["stuck_kind"])

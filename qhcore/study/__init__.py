@@ -87,7 +87,7 @@ from qhcore.study.plan import (
     plan_study,
     study_hash,
 )
-from qhcore.study.run import COLUMNS, TaskResult, run_task, stuck_kinds
+from qhcore.study.run import COLUMNS, StudyResult, TaskResult, run_study, run_task, stuck_kinds
 from qhcore.study.stats import CATEGORIES, STUCK_KINDS, summarize, wilson_interval
 
 __all__ = [
@@ -104,6 +104,7 @@ __all__ = [
     "SceneStart",
     "Study",
     "StudyError",
+    "StudyResult",
     "Task",
     "TaskResult",
     "Unit",
@@ -117,6 +118,7 @@ __all__ = [
     "parse_study",
     "plan_study",
     "resolve_study",
+    "run_study",
     "run_task",
     "stuck_kinds",
     "study_hash",

@@ -12,6 +12,7 @@ one row per run (:data:`COLUMNS` and one column per parameter).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,10 +20,11 @@ import numpy as np
 
 from qhcore import sim
 from qhcore.outcomes import StuckKind
-from qhcore.study.plan import Task, Unit, noise_seed
+from qhcore.study.plan import Plan, Task, Unit, noise_seed
+from qhcore.study.stats import summarize
 from qhcore.types import FloatArray
 
-__all__ = ["COLUMNS", "TaskResult", "run_task", "stuck_kinds"]
+__all__ = ["COLUMNS", "StudyResult", "TaskResult", "run_study", "run_task", "stuck_kinds"]
 
 _CHECK_EVERY = 25
 """Steps between drop-outs of finished robots in :func:`run_task`."""
@@ -60,43 +62,13 @@ class TaskResult:
 def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
     seed = noise_seed(unit.seed, unit.scene_id)
     world = sim.build_world(unit.scene, seed=seed)
-    state = sim.initial_state(world, unit.starts, robot_ids=unit.start_ids)
-    m = len(unit.start_ids)
-    outcome = state.outcome.copy()
-    otime = state.outcome_time.copy()
-    clear = state.min_clearance.copy()
-    final = state.position.copy()
-    kinds: list[StuckKind | None] = [None] * m
-    goal_miss = np.full(m, np.nan)
-    active = np.flatnonzero(outcome == sim.RUNNING)
-    state = sim.select(state, active)
-    n_steps, done, robot_steps = unit.n_steps, 0, 0
-    while done < n_steps and active.size:
-        k = min(_CHECK_EVERY, n_steps - done)
-        for _ in range(k):
-            state = sim.step(world, state, unit.dt)
-        robot_steps += k * active.size
-        done += k
-        fin = state.outcome != sim.RUNNING
-        if fin.any():
-            idx = active[fin]
-            outcome[idx] = state.outcome[fin]
-            otime[idx] = state.outcome_time[fin]
-            clear[idx] = state.min_clearance[fin]
-            final[idx] = state.position[fin]
-            stuck = np.flatnonzero(fin & (state.outcome == sim.STUCK))
-            if stuck.size:
-                names, misses = stuck_kinds(world, sim.select(state, stuck))
-                for i, kind, miss in zip(active[stuck], names, misses, strict=True):
-                    kinds[int(i)] = kind
-                    goal_miss[int(i)] = miss
-            keep = np.flatnonzero(~fin)
-            active = active[keep]
-            state = sim.select(state, keep)
-    outcome[active] = sim.TIMEOUT
-    otime[active] = state.t
-    clear[active] = state.min_clearance
-    final[active] = state.position
+    res = sim.simulate_many(world, unit.starts, unit.duration, unit.dt,
+                            robot_ids=unit.start_ids, check_every=_CHECK_EVERY, stuck_kinds=True)
+    assert res.stuck is not None
+    m = res.n
+    outcome, otime, clear, final = res.outcome, res.time, res.min_clearance, res.final_position
+    kinds = res.stuck.names()
+    goal_miss = np.where(res.stuck.code == sim.STUCK_SHORT, res.stuck.goal_miss, np.nan)
     cols: dict[str, Any] = {
         "scene": np.full(m, unit.scene_id, np.int64),
         "point": np.full(m, unit.point_id, np.int64),
@@ -112,12 +84,12 @@ def _run_unit(unit: Unit) -> tuple[dict[str, Any], int]:
         "final_x": final[:, 0].copy(),
         "final_y": final[:, 1].copy(),
     }
-    return cols, robot_steps
+    return cols, res.robot_steps
 
 
 def run_task(task: Task) -> TaskResult:
-    """Run every unit of a task (robots of a unit stepped together, finished ones dropped
-    every few steps, like :func:`qhcore.sim.basin_map`). Pure: the same task gives the
+    """Run every unit of a task (:func:`qhcore.sim.simulate_many`: robots of a unit stepped
+    together, finished ones dropped every few steps). Pure: the same task gives the
     same rows in any process."""
     t0, c0 = time.perf_counter(), time.process_time()
     parts: list[tuple[Unit, dict[str, Any]]] = []
@@ -137,3 +109,70 @@ def run_task(task: Task) -> TaskResult:
             columns[name] = np.concatenate([c[name] for _, c in parts])
     return TaskResult(task_id=task.task_id, columns=columns, robot_steps=robot_steps,
                       seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """A study run in this process (:func:`run_study`)."""
+
+    plan: Plan
+    columns: dict[str, list[Any]]
+    """The table: name -> one value per run, sorted by (scene, point, start); the columns
+    are ``scene``, ``point``, one per parameter (named by its key path), then
+    :data:`COLUMNS` from ``start`` on."""
+    summary: dict[str, Any]
+    """Outcome fractions per parameter point (:func:`qhcore.study.stats.summarize`)."""
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.columns["outcome"])
+
+
+def run_study(plan: Plan, progress: Callable[[int, int], None] | None = None) -> StudyResult:
+    """Run every task of a plan here, one after the other, and summarise them.
+
+    ``qh-sandbox sweep`` runs the same tasks on Dask (or ``--serial``), writes the table
+    to Parquet or CSV and resumes from its parts; this is the library's small-study path.
+
+    Parameters
+    ----------
+    plan
+        The study expanded (:func:`qhcore.study.plan.plan_study`).
+    progress
+        Called with (tasks done, tasks) after each task.
+
+    Returns
+    -------
+    StudyResult
+        The table (one row per run) and the summary with Wilson intervals.
+
+    Examples
+    --------
+    >>> from qhcore.study.model import parse_study
+    >>> from qhcore.study.plan import plan_study
+    >>> study = parse_study({"name": "t", "scene": "fig4_holonomic_trapped_kt0", "dt": 0.02,
+    ...                      "duration": 20, "parameters": {"field.k_t": [0.0, 0.5]},
+    ...                      "starts": {"kind": "points", "points": [[0, -1.5], [0.3, -1.5]]}})
+    >>> res = run_study(plan_study(study))
+    >>> [g["counts"]["reached_goal"] for g in res.summary["groups"]]
+    [1, 2]
+    """
+    parts = []
+    for i, task in enumerate(plan.tasks):
+        parts.append(run_task(task).columns)
+        if progress is not None:
+            progress(i + 1, len(plan.tasks))
+    names = list(parts[0]) if parts else ["scene", "point", *plan.keys, *COLUMNS[2:]]
+    columns: dict[str, list[Any]] = {n: [v for part in parts for v in _as_list(part[n])]
+                                     for n in names}
+    if parts:
+        order = np.lexsort((columns["start"], columns["point"], columns["scene"])).tolist()
+        columns = {n: [col[i] for i in order] for n, col in columns.items()}
+    summary = summarize(plan.keys, plan.points, columns["point"], columns["outcome"],
+                        columns["stuck_kind"])
+    return StudyResult(plan=plan, columns=columns, summary=summary)
+
+
+def _as_list(values: Any) -> list[Any]:
+    return values.tolist() if isinstance(values, np.ndarray) else list(values)
+
