@@ -247,9 +247,20 @@ class Trace:
 
 
 def trace_to_json(trace: Trace) -> dict[str, Any]:
-    """The ``qh-sandbox trace --json`` document: ``{"parameter", "range", "branches":
-    [{"kind", "points": [{"value", "position"}], "starts", "ends"}], "events": [{"kind",
-    "value", "position", "change", "branches"}]}``."""
+    """The ``qh-sandbox trace --json`` document of a trace.
+
+    Parameters
+    ----------
+    trace
+        The trace.
+
+    Returns
+    -------
+    dict
+        ``{"parameter", "range", "steps", "branches": [{"kind", "points": [{"value",
+        "position"}], "starts", "ends"}], "events": [{"kind", "value", "position", "change",
+        "branches", "exact"}]}``.
+    """
     return {"parameter": trace.parameter, "range": [float(trace.range[0]), float(trace.range[1])],
             "steps": trace.steps,
             "branches": [b.to_dict() for b in trace.branches],
@@ -708,19 +719,59 @@ def trace_critical_points(
     include_inside: bool = True, progress: Callable[[int, int], None] | None = None,
     known: Sequence[tuple[float, ArrayLike, str]] = (),
 ) -> Trace:
-    """Every critical point's path as ``parameter`` runs over ``value_range`` in ``steps``
-    grid steps (see the module docstring).
+    """Every critical point's path as one scene key runs over a range (the module docstring
+    says how branches are followed and why they end).
 
     A fresh search (seeding grid ``grid`` per side) runs at the first and last value and
     every ``search_every`` grid steps; a point it finds is followed back, so a larger
     ``search_every`` (the sandbox's while dragging) only misses pairs that are born and
-    vanish again between two searches. ``known``: critical points found elsewhere, as
-    ``(value, position (2,), kind)`` (the sandbox passes the ones on screen): each is on
-    the trace, followed both ways if no branch passes through it. ``progress(k, steps)``
-    is called after each step.
+    vanish again between two searches.
 
-    Raises :class:`~qhcore.scene.SceneError` for a parameter the scene does not have or a
-    range end the scene refuses."""
+    Parameters
+    ----------
+    scene
+        The scene.
+    parameter
+        The key path varied (:class:`ParameterFamily`: ``field.k_t``, ``obstacles[0].q`` or
+        ``obstacles.0.q``, ...).
+    value_range
+        The key's first and last value (either order).
+    steps
+        Grid steps over the range (branches take smaller steps where they need to).
+    search_every
+        A full critical-point search every this many steps.
+    tol
+        Convergence of every point, relative to the local field scale.
+    grid
+        Seeding grid per side of the searches.
+    include_inside
+        Also follow points inside obstacle bodies.
+    progress
+        Called as ``progress(k, steps)`` after each step.
+    known
+        Critical points found elsewhere, as ``(value, position (2,), kind)`` (the sandbox
+        passes the ones on screen): each is on the trace, followed both ways if no branch
+        passes through it.
+
+    Returns
+    -------
+    Trace
+        The branches (:class:`Branch`) and the events where they meet (:class:`TraceEvent`);
+        :func:`trace_to_json` is ``qh-sandbox trace --json``.
+
+    Raises
+    ------
+    SceneError
+        For a parameter the scene does not have or a range end the scene refuses.
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> tr = trace_critical_points(resolve_scene("fig4_holonomic_go_round"), "field.k_t",
+    ...                            (0.0, 1.0), steps=50)
+    >>> [(e.kind, e.change, round(e.value, 4)) for e in tr.events]
+    [('saddle-node', 'vanish', 0.6275)]
+    """
     if steps < 1 or search_every < 1:
         raise ValueError("steps and search_every must be at least 1")
     lo, hi = float(value_range[0]), float(value_range[1])

@@ -683,12 +683,10 @@ def find_critical_points(
     rtol_kind: float = 1e-6,
     rtol_degenerate: float = RTOL_DEGENERATE,
 ) -> CriticalPoints:
-    """Every stagnation point inside ``bounds`` ``((xmin, ymin), (xmax, ymax))``, sorted by (y, x).
+    """Every stagnation point (v = 0) inside the bounds, found, refined and classified.
 
-    ``grid`` is the seeding grid per side (ignored when ``sample``, a :class:`GridSample`
-    already computed over the same bounds, is given: its velocities seed instead). A point
-    counts when |v| <= ``tol`` * S, S the local field scale (the sum of the sizes of the
-    terms that cancel there). Every zero at least :data:`EXCLUSION` (1e-6) x extent (the
+    A point counts when |v| <= ``tol`` * S, S the local field scale (the sum of the sizes of
+    the terms that cancel there). Every zero at least :data:`EXCLUSION` (1e-6) x extent (the
     bounds' larger side) from a singular point is reported, nearer ones never: next to a
     weak element (a source of q = 1e-5 in unit flow stagnates 1e-5 from its centre) the
     balance of the element with the rest of the field seeds Newton in closed form
@@ -706,11 +704,49 @@ def find_critical_points(
     linearly to a double root and stops about sqrt(tol) S / K short (such points get more
     damped steps first, :func:`_polish`). Two zeros farther apart are both reported (a
     point whose partner is predicted within two grid cells gets a ring of seeds for it).
-    ``rtol_kind`` is the relative tolerance of :func:`classify_many`.
 
     A field that is zero everywhere has no isolated critical points and gives ``[]``;
     so does the human's term alone, which rests on the whole band D_r <= r <= D_a: that
     annulus is in the result's ``rest_annuli`` (:func:`rest_annuli`).
+
+    Parameters
+    ----------
+    field
+        The compiled field (:func:`qhcore.field.compile_field`).
+    bounds
+        ``((xmin, ymin), (xmax, ymax))``, units.
+    grid
+        Seeding grid nodes per side (ignored when ``sample`` is given).
+    tol
+        Convergence, relative to the local field scale S.
+    max_iter
+        Damped Newton iterations at most.
+    sample
+        A :class:`~qhcore.field.GridSample` already computed over the same bounds (the
+        sandbox's display grid): its velocities seed instead of a new grid.
+    include_inside
+        Also report the zeros inside obstacle bodies (``inside_obstacle=True``).
+    rtol_kind
+        The relative tolerance of :func:`classify_many`.
+    rtol_degenerate
+        A point whose partner zero is within this x S / K is "degenerate".
+
+    Returns
+    -------
+    CriticalPoints
+        A list of :class:`CriticalPoint`, sorted by (y, x), with ``rest_annuli``.
+
+    Examples
+    --------
+    The paper's two obstacles and harmonic goal (its eq. 3, 4; the goal here at (0, 1)):
+    one saddle at (0, 1 - sqrt(1.01)).
+
+    >>> from qhcore.scene import resolve_scene
+    >>> from qhcore.field import compile_field
+    >>> scene = resolve_scene("fig1_two_obstacles_kt0")
+    >>> [(cp.kind, round(float(cp.position[1]), 12))
+    ...  for cp in find_critical_points(compile_field(scene), scene.bounds)]
+    [('saddle', -0.004987562112)]
     """
     annuli = rest_annuli(field, bounds)
     if annuli or (field.goal is None and field.uniform == (0.0, 0.0)

@@ -56,6 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from qhcore.scene import Human, Scene
+from qhcore.types import Bounds
 
 __all__ = [
     "SETTLE_FRACTION",
@@ -232,13 +233,34 @@ def compile_field(
     scene: Scene, *, k_t: float | None = None, include_human: bool = True,
     human_position: ArrayLike | None = None,
 ) -> CompiledField:
-    """Arrays for a scene; ``k_t`` overrides ``scene.field.k_t``.
+    """A scene's field as arrays, for :func:`velocity` and the rest.
 
-    A scene with a [human] gives uniform flow + obstacles + the human term (at
-    ``human_position``, default ``scene.human.position``; the sandbox passes the walking
-    human's position) and no goal term: the goal is the human's destination, not the
-    robot's. ``include_human=False`` gives the scene's goal term and no human term (what
-    :func:`qhcore.sim.build_world` compiles: the simulation adds the human's terms).
+    Parameters
+    ----------
+    scene
+        The scene.
+    k_t
+        Overrides ``scene.field.k_t``.
+    include_human
+        A scene with a [human] gives uniform flow + obstacles + the human term and no goal
+        term (the goal is the human's destination, not the robot's). False gives the scene's
+        goal term and no human term (what :func:`qhcore.world.build_world` compiles: the
+        simulation adds the human's terms).
+    human_position
+        Where the human term is (default ``scene.human.position``; the sandbox passes the
+        walking human's position).
+
+    Returns
+    -------
+    CompiledField
+        Frozen; vary it with :meth:`CompiledField.with_` (``f.with_(k_t=0.5)``).
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> f = compile_field(resolve_scene("fig1_two_obstacles_kt0"))
+    >>> f.n_obstacles, f.goal, f.goal_model
+    (2, (0.0, 1.0), 'harmonic')
     """
     if human_position is not None and scene.human is None:
         raise ValueError("human_position: the scene has no [human]")
@@ -290,10 +312,29 @@ def _quasi_h(s: NDArray[np.floating], r2: NDArray[np.floating], k: float) -> NDA
 def velocity(
     field: CompiledField, p: ArrayLike, obstacle_weight: ArrayLike | None = None
 ) -> NDArray[np.floating]:
-    """Velocity command v(p) of shape (..., 2), units/s (eq. 1, 2, 3/4 or 5).
+    """The velocity command v(p) (eq. 1, 2, 3/4 or 5: the module docstring).
 
-    ``obstacle_weight`` (broadcastable to (..., N)) scales obstacle i's source and vortex
-    terms at each point; the robots use it for their detection range.
+    Parameters
+    ----------
+    field
+        The compiled field.
+    p
+        Points, shape (..., 2), units; float32 points are computed in float32.
+    obstacle_weight
+        Broadcastable to (..., N): scales obstacle i's source and vortex terms at each
+        point (the robots' detection range).
+
+    Returns
+    -------
+    ndarray
+        (..., 2), units/s.
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> f = compile_field(resolve_scene("fig1_two_obstacles_kt0"))
+    >>> bool(np.hypot(*velocity(f, [0.0, 1 - np.sqrt(1.01)])) < 1e-12)  # the saddle
+    True
     """
     pts = _as_points(p)
     dtype = pts.dtype
@@ -429,7 +470,20 @@ def _add_source_vortex(
 
 
 def speed(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
-    """|v(p)| of shape (...), units/s."""
+    """The speed |v(p)|.
+
+    Parameters
+    ----------
+    field
+        The compiled field.
+    p
+        Points, shape (..., 2), units.
+
+    Returns
+    -------
+    ndarray
+        (...,), units/s.
+    """
     v = velocity(field, p)
     return np.hypot(v[..., 0], v[..., 1])
 
@@ -491,11 +545,23 @@ def _ein_fast32(s: NDArray[np.float32]) -> NDArray[np.float32]:
 
 
 def potential(field: CompiledField, p: ArrayLike) -> NDArray[np.floating]:
-    """Phi(p) of shape (...), with v = -grad Phi for the vortex-free terms.
+    """The potential Phi(p), with v = -grad Phi for the vortex-free terms.
 
     Phi = -U (x cos a + y sin a) - sum_i q_i ln|p - o_i| + Phi_goal, where Phi_goal is
     k_g ln r (harmonic) or (k_g / 2) Ein(k r^2) (quasi-harmonic, eq. 5, finite at the goal).
     The vortex potential -k_t c theta is multi-valued and left out.
+
+    Parameters
+    ----------
+    field
+        The compiled field.
+    p
+        Points, shape (..., 2), units.
+
+    Returns
+    -------
+    ndarray
+        (...,): obstacles are hills, the goal is the valley.
     """
     pts = _as_points(p)
     dtype = pts.dtype
@@ -566,7 +632,29 @@ def _human_phi(term: HumanTerm, r: NDArray[np.floating], core: float) -> NDArray
 
 
 def jacobian(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
-    """Analytic Jacobian dv/dp of shape (..., 2, 2), float64: J[..., i, j] = d v_i / d p_j."""
+    """The analytic Jacobian dv/dp.
+
+    Parameters
+    ----------
+    field
+        The compiled field.
+    p
+        Points, shape (..., 2), units.
+
+    Returns
+    -------
+    ndarray
+        (..., 2, 2) float64, J[..., i, j] = d v_i / d p_j, 1/s. Away from the singular points
+        the harmonic part's J is symmetric and traceless (every critical point of a purely
+        harmonic field is a saddle).
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> j = jacobian(compile_field(resolve_scene("fig1_two_obstacles_kt0")), [0.3, 0.2])
+    >>> bool(abs(j[0, 0] + j[1, 1]) < 1e-9 and abs(j[0, 1] - j[1, 0]) < 1e-9)
+    True
+    """
     pts = _as_points(p).astype(np.float64, copy=False)
     shape = pts.shape[:-1]
     jac = np.zeros((*shape, 2, 2))
@@ -732,7 +820,7 @@ def clearance(field: CompiledField, p: ArrayLike) -> NDArray[np.float64]:
 
 
 def grid_points(
-    bounds: tuple[tuple[float, float], tuple[float, float]], nx: int, ny: int,
+    bounds: Bounds, nx: int, ny: int,
     dtype: type[np.floating] = np.float32,
 ) -> tuple[NDArray[np.floating], NDArray[np.floating], NDArray[np.floating]]:
     """``(xs (nx,), ys (ny,), points (ny, nx, 2))`` of a regular grid over the bounds (the
@@ -759,18 +847,35 @@ class GridSample:
 
 def sample_grid(
     field: CompiledField,
-    bounds: tuple[tuple[float, float], tuple[float, float]],
+    bounds: Bounds,
     nx: int = 200,
     ny: int = 200,
     dtype: type[np.floating] = np.float32,
 ) -> GridSample:
-    """Velocity, speed and Phi on an ``ny x nx`` grid over the bounds (float32 by default).
+    """Velocity, speed and Phi on an ``ny x nx`` grid over the bounds, in one pass.
 
     Same values as :func:`velocity`, :func:`potential` and :func:`inside_obstacles` on
     :func:`grid_points`, computed in one pass over the obstacles that shares the distances.
-    The axes ``xs``, ``ys`` are float64; positions are taken from the bounds' centre, so a
-    float32 grid far from the origin keeps float32's precision of the distances, not of
-    the coordinates (at 1e8 a float32 coordinate is 8 units coarse).
+    Positions are taken from the bounds' centre, so a float32 grid far from the origin keeps
+    float32's precision of the distances, not of the coordinates (at 1e8 a float32
+    coordinate is 8 units coarse).
+
+    Parameters
+    ----------
+    field
+        The compiled field.
+    bounds
+        ``((xmin, ymin), (xmax, ymax))``, units.
+    nx, ny
+        Nodes per side.
+    dtype
+        float32 (the display's, the default) or float64.
+
+    Returns
+    -------
+    GridSample
+        ``xs`` (nx,) and ``ys`` (ny,) float64 axes; ``velocity`` (ny, nx, 2), ``speed``,
+        ``potential`` and ``inside`` (ny, nx), indexed [iy, ix].
     """
     xs, ys = _grid_axes(bounds, nx, ny)
     (bx0, by0), (bx1, by1) = bounds
@@ -899,7 +1004,7 @@ def _grid_human(
 
 
 def _grid_axes(
-    bounds: tuple[tuple[float, float], tuple[float, float]], nx: int, ny: int,
+    bounds: Bounds, nx: int, ny: int,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     # float64 whatever the points' dtype: far from the origin float32 axes round the grid's
     # spacing (64 instead of 62.5 at 1e8), and everything placed on the grid drifts by it

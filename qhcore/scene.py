@@ -483,7 +483,38 @@ _SCENE_KEYS = frozenset(name for model in (Scene, FieldParams, Goal, Obstacle, R
 
 
 def parse_scene(data: Any, source: str = "<scene>") -> Scene:
-    """Validate a decoded TOML/JSON document; raise :class:`SceneError` in one line."""
+    """A scene from a decoded TOML/JSON document (or a dict built in code), validated.
+
+    Parameters
+    ----------
+    data
+        The document: the keys of a scene file (``docs/design.md``, "Public contract").
+    source
+        What error messages name the document (a file name, say).
+
+    Returns
+    -------
+    Scene
+        The frozen scene.
+
+    Raises
+    ------
+    SceneError
+        One line naming the source and the key, for any problem.
+
+    Examples
+    --------
+    >>> s = parse_scene({"name": "two obstacles", "bounds": [[-1, -1], [1, 1.5]],
+    ...                  "goal": {"position": [0, 1], "model": "harmonic"},
+    ...                  "obstacles": [{"position": [-0.1, 0]}, {"position": [0.1, 0]}]})
+    >>> len(s.obstacles), s.goal.model
+    (2, 'harmonic')
+    >>> parse_scene({"name": "x", "bounds": [[0, 0], [1, 1]], "goal": {"position": [2, 0],
+    ...              "k_g": -1}}, "mine.toml")
+    Traceback (most recent call last):
+    ...
+    qhcore.scene.SceneError: mine.toml: goal.k_g: Input should be greater than 0
+    """
     if not isinstance(data, dict):
         raise SceneError(f"{source}: <scene>: expected a table of keys, got {type(data).__name__}")
     _check_counts(data, source)
@@ -531,9 +562,26 @@ def parse_scene_text(text: str | bytes, fmt: Literal["toml", "json"], source: st
 
 
 def load_scene(path: str | Path | Traversable, shown_as: str | None = None) -> Scene:
-    """Load a ``.toml`` or ``.json`` scene file (a path, or a shipped file from
-    :func:`shipped_dir`); errors name it ``shown_as`` (default: the path as given; shipped
-    files are named ``static_scenes/NAME``, never where the package keeps them)."""
+    """Load a ``.toml`` or ``.json`` scene file.
+
+    Parameters
+    ----------
+    path
+        A path, or a shipped file from :func:`shipped_dir`.
+    shown_as
+        What errors name the file (default: the path as given; shipped files are named
+        ``static_scenes/NAME``, never where the package keeps them).
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        One line: a missing or unreadable file, a file over :data:`MAX_FILE_BYTES`, invalid
+        TOML or JSON, or a scene that does not validate.
+    """
     path = Path(path) if isinstance(path, str) else path
     name = shown(str(path) if shown_as is None else shown_as, 120)  # (a file name can
     # hold newlines and be 4 kB long)
@@ -558,7 +606,15 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
 
 
 def save_scene(scene: Scene, path: str | Path) -> None:
-    """Write the scene as JSON (the format round-trips through :func:`load_scene`)."""
+    """Write the scene as JSON (the format round-trips through :func:`load_scene`).
+
+    Parameters
+    ----------
+    scene
+        The scene.
+    path
+        The file to write (``.json``; unset optional tables are left out).
+    """
     Path(path).write_text(json.dumps(scene_to_dict(scene), indent=2) + "\n", encoding="utf-8")
 
 
@@ -588,9 +644,20 @@ def _is_scene_file(name: str) -> bool:
 
 
 def list_static_scenes(directory: Path | Traversable | None = None) -> list[Traversable]:
-    """The shipped scene files (default: :func:`shipped_dir`), sorted by name (files
-    whose name starts with ``_`` are not scenes: ``_order.toml`` lists their lesson
-    order)."""
+    """The shipped scene files, sorted by name.
+
+    Parameters
+    ----------
+    directory
+        The folder (default: :func:`shipped_dir`). Files whose name starts with ``_`` are not
+        scenes (``_order.toml`` lists their lesson order).
+
+    Returns
+    -------
+    list of Traversable
+        Read them with :func:`load_scene`; ``Path(item.name).stem`` is the name
+        :func:`resolve_scene` takes.
+    """
     folder = shipped_dir() if directory is None else directory
     if not folder.is_dir():
         return []
@@ -612,8 +679,30 @@ def scenes_in_lesson_order(directory: Path | Traversable | None = None) -> list[
 
 
 def resolve_scene(name_or_path: str, directory: Path | Traversable | None = None) -> Scene:
-    """Load a scene by file path, or by a shipped scene's file stem
-    (``fig1_two_obstacles_kt0``)."""
+    """A scene by file path, or a shipped scene by its file stem.
+
+    Parameters
+    ----------
+    name_or_path
+        A ``.toml``/``.json`` file, or a shipped scene's name (``fig1_two_obstacles_kt0``;
+        :func:`list_static_scenes` lists them).
+    directory
+        Where shipped scenes are looked for (default: :func:`shipped_dir`).
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        One line, naming the shipped scenes when nothing has that name.
+
+    Examples
+    --------
+    >>> resolve_scene("fig1_two_obstacles_kt0").field.k_t
+    0.0
+    """
     path = Path(name_or_path)
     try:
         is_file = path.is_file()

@@ -179,6 +179,16 @@ class SensedField:
     units) and ``human_fade`` the width over which the human's terms switch at the range
     (0: the simulation's hard cut-off). :meth:`analysed` gives the copy the critical points
     are computed on (hard cut-offs made thin fades).
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> from qhcore.world import build_world
+    >>> sf = SensedField.from_world(build_world(resolve_scene("fig4_holonomic_go_round")))
+    >>> [(cp.kind, cp.trap) for cp in sf.critical_points() if cp.kind != "saddle"]
+    [('stable node', False)]
+    >>> sf.sample().speed.shape  # the sandbox's "robot's view"
+    (158, 158)
     """
 
     world: World
@@ -189,8 +199,19 @@ class SensedField:
 
     @classmethod
     def from_world(cls, world: World, human: hm.HumanState | None = None) -> SensedField:
-        """The field for ``world``'s robot; ``human`` (human runs) defaults to the human at
-        its start."""
+        """The field ``world``'s robot follows.
+
+        Parameters
+        ----------
+        world
+            The world (:func:`qhcore.world.build_world`).
+        human
+            The human now (human runs; default: the human at its start).
+
+        Returns
+        -------
+        SensedField
+        """
         if world.human is not None and human is None and world.human_start is not None:
             human = hm.human_start(world.human, world.human_start)
         if world.human is None:

@@ -109,8 +109,34 @@ class World:
 
 
 def build_world(scene: Scene, *, k_t: float | None = None, seed: int | None = None) -> World:
-    """The :class:`World` of a scene with a robot; ``k_t`` overrides ``scene.field.k_t`` and
-    ``seed`` the scene's ``simulation.seed`` (the sensor noise's)."""
+    """The :class:`World` a scene's robot runs in.
+
+    Parameters
+    ----------
+    scene
+        A scene with a [robot].
+    k_t
+        Overrides ``scene.field.k_t``.
+    seed
+        Overrides the scene's ``simulation.seed`` (the sensor noise's).
+
+    Returns
+    -------
+    World
+        Compiled once per scene or slider change; ``world.with_(k_t=0.5)`` is cheap.
+
+    Raises
+    ------
+    ValueError
+        For a scene without a [robot].
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> w = build_world(resolve_scene("fig6_car_follows_human"))
+    >>> w.model, round(w.r_min, 2)  # eq. 7: the minimum turning radius = the sensor range
+    ('car', 18.5)
+    """
     robot = scene.robot
     if robot is None:
         raise ValueError("robot: the scene has no [robot] to simulate")

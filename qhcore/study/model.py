@@ -289,7 +289,26 @@ _STUDY_KEYS = frozenset(name for model in (Study, Family, SceneStart, GridStarts
 
 
 def parse_study(data: Any, source: str = "<study>") -> Study:
-    """Validate a decoded TOML/JSON study; raise :class:`StudyError` in one line."""
+    """A study from a decoded TOML/JSON document (or a dict built in code), validated.
+
+    Parameters
+    ----------
+    data
+        The document (the keys: :mod:`qhcore.study`).
+    source
+        What error messages name the document.
+
+    Returns
+    -------
+    Study
+        Its scene references are not resolved yet: :func:`qhcore.study.plan.plan_study`
+        does that.
+
+    Raises
+    ------
+    StudyError
+        One line naming the source and the key.
+    """
     if not isinstance(data, dict):
         raise StudyError(f"{source}: <study>: expected a table of keys, got {type(data).__name__}")
     try:
@@ -300,9 +319,24 @@ def parse_study(data: Any, source: str = "<study>") -> Study:
 
 
 def load_study(path: str | Path | Traversable, shown_as: str | None = None) -> Study:
-    """Load a ``.toml`` or ``.json`` study file (a path, or a shipped one from
-    :func:`list_shipped_studies`); its scene references are not resolved yet:
-    :func:`plan_study` does that. Errors name it ``shown_as`` (default: the path)."""
+    """Load a ``.toml`` or ``.json`` study file.
+
+    Parameters
+    ----------
+    path
+        A path, or a shipped one from :func:`list_shipped_studies`.
+    shown_as
+        What errors name the file (default: the path).
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    StudyError
+        One line: a missing or unreadable file, invalid TOML or JSON, or a bad study.
+    """
     path = Path(path) if isinstance(path, str) else path
     shown = str(path) if shown_as is None else shown_as
     suffix = Path(path.name).suffix.lower()
@@ -332,9 +366,25 @@ def list_shipped_studies() -> list[Traversable]:
 
 
 def resolve_study(name_or_path: str) -> tuple[Study, Path | None]:
-    """A study by file path, or a shipped study by its file stem (``fig4_kt_sweep``), and
-    the folder its relative scene references are read from (None for a shipped study:
-    its scenes are shipped ones, by name)."""
+    """A study by file path, or a shipped study by its file stem.
+
+    Parameters
+    ----------
+    name_or_path
+        A study file, or a shipped study's name (``fig4_kt_sweep``).
+
+    Returns
+    -------
+    tuple of (Study, Path or None)
+        The study and the folder its relative scene references are read from (None for a
+        shipped study: its scenes are shipped ones, by name).
+
+    Examples
+    --------
+    >>> study, folder = resolve_study("fig4_kt_sweep")
+    >>> study.scene, list(study.parameters), folder
+    ('fig4_holonomic_trapped_kt0', ['field.k_t'], None)
+    """
     path = Path(name_or_path)
     try:
         is_file = path.is_file()

@@ -349,9 +349,30 @@ def study_hash(study: Study, base: Scene) -> str:
 def plan_study(study: Study, source: str = "<study>", base_dir: Path | None = None) -> Plan:
     """Expand a study into tasks, validating every scene it will run.
 
-    Scene references resolve against ``base_dir`` (the study file's folder) first, then as
-    static scene names or paths. Starts inside a body at any parameter point are skipped
-    (every point of a scene runs the same starts)."""
+    Starts inside a body at any parameter point are skipped (every point of a scene runs the
+    same starts).
+
+    Parameters
+    ----------
+    study
+        The study (:func:`qhcore.study.model.parse_study`, ``load_study``, ``resolve_study``).
+    source
+        What error messages name the study.
+    base_dir
+        The study file's folder: scene references resolve against it first, then as shipped
+        scene names or paths.
+
+    Returns
+    -------
+    Plan
+        Every scene, parameter point, start and task; :func:`qhcore.study.run.run_study` runs
+        it here, ``qh-sandbox sweep`` on Dask.
+
+    Raises
+    ------
+    StudyError
+        One line naming the study's key (or the scene file's own error).
+    """
     ref = study.scene if study.scene is not None else study.family.base  # type: ignore[union-attr]
     key_name = "scene" if study.scene is not None else "family.base"
     try:
