@@ -88,10 +88,10 @@ class ParameterFamily:
     """The compiled fields of ``scene`` as the scalar key ``path`` takes values.
 
     ``path`` is a scene key path (:mod:`qhcore.keys`: ``obstacles[0].q`` or
-    ``obstacles.0.q``; ``obstacles.q`` is every obstacle's q at once); :attr:`path` is its
-    canonical spelling. Raises :class:`~qhcore.scene.SceneError` (one line naming the key)
-    when it names nothing, something that is not a number, or a key that does not change
-    the field.
+    ``obstacles.0.q``; ``obstacles.q`` is every obstacle's q at once); the attribute
+    ``path`` is its canonical spelling. Raises :class:`~qhcore.scene.SceneError` (one
+    line naming the key) when it names nothing, something that is not a number, or a key
+    that does not change the field.
     """
 
     def __init__(self, scene: Scene, path: str) -> None:

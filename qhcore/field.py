@@ -1,6 +1,6 @@
 """The velocity potential field: velocity, potential Phi, speed and the analytic Jacobian.
 
-Conventions (``../shared/DESIGN.md``): for a point p, obstacle centres o_i, goal g and
+Conventions (``docs/design.md``): for a point p, obstacle centres o_i, goal g and
 perp(x, y) = (-y, x),
 
     v(p) = U (cos a, sin a)                                 uniform flow, eq. 1
@@ -30,7 +30,7 @@ the band radii D_a = D_f - SETTLE_FRACTION (D_f - D_s), D_r = D_s + SETTLE_FRACT
 at the human). v_h is continuous; its Jacobian jumps on the circles D_a and D_r. In a
 human scene the goal is only the human's destination: :func:`compile_field` leaves the
 goal term out and puts the human term in (``include_human=False`` gives the scene's goal
-and no human, as :func:`qhcore.sim.build_world` wants it: the simulation adds the human's
+and no human, as :func:`qhcore.world.build_world` wants it: the simulation adds the human's
 terms itself).
 
 Singular points: within ``core_radius`` of an obstacle centre (or of a harmonic goal, or

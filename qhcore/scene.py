@@ -2,7 +2,7 @@
 
 A scene is everything the field, the robot and the human need: obstacles (sources with
 an optional vortex), the goal, the uniform flow and the robot. Files are ``.toml`` or
-``.json`` with the same keys (see ``../shared/DESIGN.md``, "Public contract"). Unknown keys
+``.json`` with the same keys (see ``docs/design.md``, "Public contract"). Unknown keys
 are errors. Lengths are scene units (metres unless the scene says otherwise), speeds are
 units per second, angles in files are degrees.
 

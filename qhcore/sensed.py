@@ -260,7 +260,7 @@ class SensedField:
         f = self.world.field
         # (N, P) weights in blocks of points: 8 x EVAL_PAIRS (8 MB of float64 each). With a
         # scene of 200 obstacles the robot's view then peaks at 230 MB (354 MB unblocked).
-        # Blocks of EVAL_PAIRS made the later _eval 1.1-2.3x slower with glibc's default
+        # Blocks of EVAL_PAIRS made the later evaluate 1.1-2.3x slower with glibc's default
         # allocator (its trim threshold follows the largest block freed: smaller blocks,
         # more of the heap handed back and page-faulted in again; the sandbox's workers
         # keep freed memory, app/sandbox/allocator.py).

@@ -23,19 +23,20 @@ front-wheel centre, eq. 6), ``velocity (M, 2)``, ``speed (M,)``, ``gear (M,)``, 
 human metrics. Keep stepping after an outcome: the physics goes on (a robot stuck at a
 saddle leaves it when k_t is raised); only a collided robot stays where it crashed.
 
-Outcomes (DESIGN.md contract): ``reached_goal`` = inside the goal radius and slower than
-1 % of max_speed (human runs: the human has arrived, the robot is within follow_distance of
-it and slow); ``stuck`` = slower than 1 % of max_speed for 2 s while not at the goal (in
-human runs, waiting within follow_distance of the human or of its last seen position is not
-being stuck); ``collision`` = the footprint (holonomic: a circle of ``robot.radius``; car:
-its body and wheels as rectangles, :func:`qhcore.robots.car_footprint`) overlaps an
-obstacle (circle or square: exact signed distances) or the human's body (the human's
-``radius`` round its centre); a start inside an obstacle is a collision at t = 0. The
-distances to the human that a run reports (and the follow band) are from the robot's body
-(:func:`body_distance`). ``timeout`` (set by
-:func:`simulate` / :func:`basin_map` at the end). :func:`simulate` stops at reached_goal
-or collision but runs on after stuck (latched with its time), so the final position is
-where the robot is caught.
+Outcomes (the names: :mod:`qhcore.outcomes`; the contract: ``docs/design.md``):
+``reached_goal`` = inside the goal radius and slower than 1 % of max_speed (human runs: the
+human has arrived, the robot is within follow_distance of it and slow); ``stuck`` = slower
+than 1 % of max_speed for 2 s while not at the goal (in human runs, waiting within
+follow_distance of the human or of its last seen position is not being stuck);
+``collision`` = the footprint (holonomic: a circle of ``robot.radius``; car: its body and
+wheels as rectangles, :func:`qhcore.robots.car_footprint`) overlaps an obstacle (circle or
+square: exact signed distances) or the human's body (the human's ``radius`` round its
+centre); a start inside an obstacle is a collision at t = 0. The distances to the human
+that a run reports (and the follow band) are from the robot's body (:func:`body_distance`).
+``timeout`` (set by :func:`simulate` / :func:`simulate_many` at the end).
+:func:`simulate` stops at reached_goal or collision but runs on after stuck (latched with
+its time), so the final position is where the robot is caught; :func:`simulate_many`
+records each robot at the first check after its outcome (every ``check_every`` steps).
 
 Human runs: before the human is first seen the robot patrols a circle round
 ``World.search_point``; once lost it drives to the last seen position (see
@@ -335,7 +336,7 @@ def _command(world: World, state: SimState) -> _Command:
     noise = _noise(world, state)
     obstacle_noise = None if noise is None else noise[:, :-1]
     if noise is None:
-        u = sensed_velocity(world, p)  # the plain field (also what sensed.py analyses)
+        u = sensed_velocity(world, p)  # the plain field (what qhcore.sensed evaluates)
     elif world.field.n_obstacles:
         u = sensed_obstacle_terms(world, p, obstacle_noise) + velocity(world.goal_field, p)
     else:

@@ -46,7 +46,7 @@ class World:
     """Everything constant during a step: the field, the robot's and the human's models.
 
     Rebuild (``build_world``) or copy (``with_``) it when a slider or a drag changes the
-    scene; a :class:`SimState` stays valid across such changes.
+    scene; a :class:`~qhcore.sim.SimState` stays valid across such changes.
     """
 
     field: CompiledField

@@ -38,8 +38,8 @@ COLUMNS = ("scene", "point", "start", "seed", "x", "y", "outcome", "stuck_kind",
 def stuck_kinds(world: sim.World, state: sim.SimState
                 ) -> tuple[list[StuckKind | None], FloatArray]:
     """Why each robot of ``state`` (all stuck, at the moment they are dropped) is stuck:
-    one of :data:`STUCK_KINDS` (None when no equilibrium is found), and the goal miss of
-    the short-of-goal ones (nan otherwise); :func:`qhcore.sim.stuck_kinds`."""
+    one of :data:`~qhcore.outcomes.STUCK_KINDS` (None when no equilibrium is found), and
+    the goal miss of the short-of-goal ones (nan otherwise); :func:`qhcore.sim.stuck_kinds`."""
     kinds = sim.stuck_kinds(world, state)
     return kinds.names(), np.where(kinds.code == sim.STUCK_SHORT, kinds.goal_miss, np.nan)
 
