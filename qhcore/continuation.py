@@ -3,7 +3,7 @@
 :func:`trace_critical_points` walks the parameter t over a grid of values; between grid
 values each branch (one critical point followed in t) takes predictor-corrector steps:
 a secant predictor through the branch's last two points, then Newton at the new t on the
-analytic Jacobian (``qhcore.critical``'s complex Newton step). A step is kept when Newton
+analytic Jacobian (the complex Newton step of :mod:`qhcore._newton`). A step is kept when Newton
 contracts from the prediction (first correction under a tenth of the local length, each
 next one under half the last) to |v| <= ``tol`` x the local field scale, and the point
 keeps the branch's kind (the sign of det J); otherwise the step halves. A fresh
@@ -31,9 +31,11 @@ critical point of these fields has a symmetric Jacobian (the harmonic part's J i
 symmetric and traceless, the goal and human terms are radial), so kinds change only
 through det J = 0: a branch keeps its kind, and a fold always joins a saddle to a node.
 
-The parameter is any scalar key of the scene's field by its dotted path (``field.k_t``,
-``obstacles.0.q``, ``obstacles.1.position.0``, ``goal.k``, ``human.position.1``);
-``field.k_t`` is varied on the compiled arrays, other keys through a validated scene.
+The parameter is any scalar key of the scene's field by its key path (:mod:`qhcore.keys`:
+``field.k_t``, ``obstacles[0].q`` or ``obstacles.0.q``, ``obstacles[1].position[0]``,
+``obstacles.q`` for every obstacle's at once, ``goal.k``, ``human.position[1]``), written
+back in the bracketed spelling (:attr:`Trace.parameter`); ``field.k_t`` is varied on the
+compiled arrays, other keys through a validated scene.
 
 >>> from qhcore.scene import resolve_scene
 >>> tr = trace_critical_points(resolve_scene("fig4_holonomic_go_round"), "field.k_t",
@@ -46,15 +48,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qhcore import _newton as nw
 from qhcore import critical as qc
 from qhcore.field import CompiledField, compile_field, jacobian, velocity
-from qhcore.scene import Scene, SceneError, parse_scene
+from qhcore.keys import KeyPath, KeyPathError, scene_value, with_value
+from qhcore.scene import Scene, SceneError
+from qhcore.types import Bounds
 
 __all__ = [
     "END_REASONS",
@@ -72,8 +77,6 @@ Reason = Literal["range", "event", "bounds", "singular", "lost"]
 END_REASONS: tuple[Reason, ...] = ("range", "event", "bounds", "singular", "lost")
 """Every value :attr:`Branch.starts` and :attr:`Branch.ends` can take."""
 
-Bounds = tuple[tuple[float, float], tuple[float, float]]
-
 _FIELD_ROOTS = ("field", "goal", "obstacles", "human")
 """The scene tables whose keys change the field."""
 
@@ -84,25 +87,25 @@ _FIELD_ROOTS = ("field", "goal", "obstacles", "human")
 class ParameterFamily:
     """The compiled fields of ``scene`` as the scalar key ``path`` takes values.
 
-    ``path`` is a dotted path into the scene's keys (list indices as numbers). Raises
-    :class:`~qhcore.scene.SceneError` (one line naming the key) when it names nothing,
-    something that is not a number, or a key that does not change the field.
+    ``path`` is a scene key path (:mod:`qhcore.keys`: ``obstacles[0].q`` or
+    ``obstacles.0.q``; ``obstacles.q`` is every obstacle's q at once); the attribute
+    ``path`` is its canonical spelling. Raises :class:`~qhcore.scene.SceneError` (one
+    line naming the key) when it names nothing, something that is not a number, or a key
+    that does not change the field.
     """
 
     def __init__(self, scene: Scene, path: str) -> None:
         self.scene = scene
-        self.path = path
-        self._keys = _parse_path(scene, path)
+        self._key = _parameter_key(scene, path)
+        self.path = str(self._key)
+        """The key path, as :mod:`qhcore.keys` writes it (``obstacles[0].q``)."""
         self._base = compile_field(scene)
         self._cache: dict[float, CompiledField] = {}
 
     @property
     def base_value(self) -> float:
-        """The key's value in the scene itself."""
-        node: Any = self.scene.model_dump(mode="python")
-        for k in self._keys:
-            node = node[k]
-        return float(node)
+        """The key's value in the scene itself (the first item's, for every item)."""
+        return scene_value(self.scene, self._key)
 
     def field(self, value: float) -> CompiledField:
         """The compiled field with the key at ``value``; a SceneError names a value the
@@ -113,14 +116,8 @@ class ParameterFamily:
         hit = self._cache.get(value)
         if hit is not None:
             return hit
-        data = self.scene.model_dump(mode="python")
-        node: Any = data
-        for k in self._keys[:-1]:
-            if isinstance(node[k], tuple):
-                node[k] = list(node[k])
-            node = node[k]
-        node[self._keys[-1]] = value
-        scene = parse_scene(data, f"--range ({self.path} = {value:.10g})")
+        scene = with_value(self.scene, self._key, value,
+                           f"--range ({self.path} = {value:.10g})")
         out = compile_field(scene)
         if len(self._cache) > 64:
             self._cache.clear()
@@ -128,40 +125,34 @@ class ParameterFamily:
         return out
 
 
-def _parse_path(scene: Scene, path: str) -> list[str | int]:
-    parts = path.split(".")
-    if not path or any(p == "" for p in parts):
-        raise SceneError(f"--param: {path!r}: expected a dotted key such as field.k_t")
-    if parts[0] not in _FIELD_ROOTS:
-        raise SceneError(f"--param: {path}: not a key of the field (one of "
+_FIELDLESS = {"goal": ("radius",), "obstacles": ("radius", "shape")}
+"""Keys of those tables that do not change the field (the field does not know the bodies)."""
+_HUMAN_FIELD_KEYS = ("position", "follow_distance", "safety_distance", "attraction_gain",
+                     "attraction_k", "repulsion")
+"""The human's keys that change the field."""
+
+
+def _parameter_key(scene: Scene, path: str) -> KeyPath:
+    try:
+        key = KeyPath.parse(path)
+    except KeyPathError:
+        raise SceneError(f"--param: {str(path)[:80]!r}: expected a dotted key such as "
+                         "field.k_t or obstacles[0].q") from None
+    if key.section not in _FIELD_ROOTS:
+        raise SceneError(f"--param: {key}: not a key of the field (one of "
                          f"{', '.join(r + '.*' for r in _FIELD_ROOTS)})")
-    node: Any = scene.model_dump(mode="python")
-    keys: list[str | int] = []
-    for p in parts:
-        if isinstance(node, dict):
-            if p not in node:
-                raise SceneError(f"--param: {path}: the scene has no key {p!r} there")
-            keys.append(p)
-            node = node[p]
-        elif isinstance(node, list | tuple):
-            if not p.isdigit() or int(p) >= len(node):
-                raise SceneError(f"--param: {path}: {p!r} is not an index below {len(node)}")
-            keys.append(int(p))
-            node = node[int(p)]
-        else:
-            raise SceneError(f"--param: {path}: {p!r} goes below a number")
-    if isinstance(node, bool) or not isinstance(node, int | float):
-        raise SceneError(f"--param: {path}: not a number (a {type(node).__name__})")
-    if parts[0] == "human" and parts[1:2] not in (["position"], ["follow_distance"],
-                                                  ["safety_distance"], ["attraction_gain"],
-                                                  ["attraction_k"], ["repulsion"]):
-        raise SceneError(f"--param: {path}: does not change the field")
-    if parts[0] == "goal" and parts[1:2] == ["radius"]:
-        raise SceneError(f"--param: {path}: does not change the field")
-    if parts[0] == "obstacles" and parts[2:3] in (["radius"], ["shape"]):
-        raise SceneError(f"--param: {path}: does not change the field (the field does "
-                         "not know the bodies)")
-    return keys
+    try:
+        scene_value(scene, key)
+    except KeyPathError as err:
+        raise SceneError(f"--param: {err}") from None
+    name = next((p for p in key.parts[1:] if isinstance(p, str)), None)
+    if key.section == "human" and name not in _HUMAN_FIELD_KEYS:
+        raise SceneError(f"--param: {key}: does not change the field")
+    if name in _FIELDLESS.get(key.section, ()):
+        raise SceneError(f"--param: {key}: does not change the field"
+                         + (" (the field does not know the bodies)"
+                            if key.section == "obstacles" else ""))
+    return key
 
 
 # --------------------------------------------------------------------------- results
@@ -233,6 +224,7 @@ class Trace:
     """Every critical point's path over a parameter range."""
 
     parameter: str
+    """The key path varied, bracketed (``obstacles[0].q``: :mod:`qhcore.keys`)."""
     range: tuple[float, float]
     branches: tuple[Branch, ...]
     events: tuple[TraceEvent, ...]
@@ -255,9 +247,20 @@ class Trace:
 
 
 def trace_to_json(trace: Trace) -> dict[str, Any]:
-    """The ``qh-sandbox trace --json`` document: ``{"parameter", "range", "branches":
-    [{"kind", "points": [{"value", "position"}], "starts", "ends"}], "events": [{"kind",
-    "value", "position", "change", "branches"}]}``."""
+    """The ``qh-sandbox trace --json`` document of a trace.
+
+    Parameters
+    ----------
+    trace
+        The trace.
+
+    Returns
+    -------
+    dict
+        ``{"parameter", "range", "steps", "branches": [{"kind", "points": [{"value",
+        "position"}], "starts", "ends"}], "events": [{"kind", "value", "position", "change",
+        "branches", "exact"}]}``.
+    """
     return {"parameter": trace.parameter, "range": [float(trace.range[0]), float(trace.range[1])],
             "steps": trace.steps,
             "branches": [b.to_dict() for b in trace.branches],
@@ -300,44 +303,39 @@ class _Ctx:
     tol: float
     t_span: float
     include_inside: bool
-    holos: dict[float, tuple[CompiledField, qc._Holo]] = field(default_factory=dict)
-    holo0: qc._Holo | None = None
+    holos: dict[float, tuple[CompiledField, nw.Holo]] = field(default_factory=dict)
+    holo0: nw.Holo | None = None
     distinct: bool = True
     events: list[tuple[float, complex, bool]] = field(default_factory=list)
     """Events located so far, (t, z, flat): the second branch meeting there finds it."""
     stepped: list[tuple[float, complex]] = field(default_factory=list)
     """Events located by the steps only (where J jumps): see :func:`_pair_lost`."""
 
-    def at(self, t: float) -> tuple[CompiledField, qc._Holo]:
+    def at(self, t: float) -> tuple[CompiledField, nw.Holo]:
         hit = self.holos.get(t)
         if hit is None:
             f = self.family.field(t)
             (x0, y0), (x1, y1) = self.bounds
             coord = 1.05 * math.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
             hit = (f, self._holo_kt(f, coord) if self.family.path == "field.k_t"
-                   else qc._holo(f, coord))
+                   else nw.holo(f, coord))
             if len(self.holos) > 256:
                 self.holos.clear()
             self.holos[t] = hit
         return hit
 
-    def _holo_kt(self, f: CompiledField, coord: float) -> qc._Holo:
-        """``qc._holo`` for another k_t of the same scene, without its np.unique pass:
-        only the residues q - i k_t c change (distinct centres: the usual case)."""
+    def _holo_kt(self, f: CompiledField, coord: float) -> nw.Holo:
+        """:func:`qhcore._newton.holo` for another k_t of the same scene, without its
+        merging pass (distinct centres: the usual case)."""
         if self.holo0 is None:
-            self.holo0 = qc._holo(f, coord)
+            self.holo0 = nw.holo(f, coord)
             self.distinct = f.n_obstacles == np.unique(f.centres, axis=0).shape[0] if \
                 f.n_obstacles else True
         h0 = self.holo0
         if not self.distinct or h0.z.size != f.n_obstacles + (
                 f.goal is not None and f.goal_model == "harmonic"):
-            return qc._holo(f, coord)
-        a = (f.q - 1j * f.k_t * f.circulation).astype(np.complex128)
-        if h0.z.size > f.n_obstacles:
-            a = np.append(a, -f.k_g + 0j)
-        abs_a = np.abs(a)
-        abs_sing = abs_a if f.human is None else np.append(abs_a, f.human.q)
-        return replace(h0, a=a, abs_a=abs_a, rounding=qc._ROUNDING * coord * abs_sing)
+            return nw.holo(f, coord)
+        return nw.holo_at_k_t(h0, f, coord)
 
     def inside_bounds(self, z: complex) -> bool:
         (x0, y0), (x1, y1) = self.bounds
@@ -378,7 +376,7 @@ def _correct(ctx: _Ctx, t: float, z0: NDArray[np.complex128], sign: NDArray[np.f
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        v, delta, scale, nr, kscale = qc._newton(f, holo, z[idx], with_k=True)
+        v, delta, scale, nr, kscale = nw.newton(f, holo, z[idx], with_k=True)
         assert kscale is not None
         near[idx] = nr
         conv = np.abs(v) <= ctx.tol * scale
@@ -552,7 +550,7 @@ def _fail(ctx: _Ctx, br: _Open, t_fail: float, *, final: bool = True,
     when no fold lies within the step (the caller goes on halving it); ``fold`` keeps the
     fold located on an earlier try of the same step."""
     f, holo = ctx.at(br.t)
-    _, _, _, near, kscale = qc._newton(f, holo, np.array([br.z]), with_k=True)
+    _, _, _, near, kscale = nw.newton(f, holo, np.array([br.z]), with_k=True)
     assert kscale is not None
     if final and _too_near(ctx, 0.5 * float(near[0])):
         return _close(ctx, br, "singular")
@@ -599,7 +597,7 @@ def _local(family: ParameterFamily, x3: NDArray[np.float64]) -> tuple[float, flo
     """(|v| / S, S / K the local length, the distance to the nearest singular point) at
     (x, y, t)."""
     f = family.field(float(x3[2]))
-    v, _, scale, near, kscale = qc._newton(f, qc._holo(f), np.array([complex(x3[0], x3[1])]),
+    v, _, scale, near, kscale = nw.newton(f, nw.holo(f), np.array([complex(x3[0], x3[1])]),
                                            with_k=True)
     assert kscale is not None
     return (float(abs(v[0]) / scale[0]), float(scale[0] / max(kscale[0], 1e-300)),
@@ -660,7 +658,7 @@ def locate_merge(family: ParameterFamily, z: complex, t: float, *, tol: float = 
         jac = jacobian(f, x[:2].reshape(1, 2))[0]
     except (SceneError, np.linalg.LinAlgError):
         return None
-    _, _, _, _, kscale = qc._newton(f, qc._holo(f), np.array([complex(x[0], x[1])]),
+    _, _, _, _, kscale = nw.newton(f, nw.holo(f), np.array([complex(x[0], x[1])]),
                                     with_k=True)
     assert kscale is not None
     if not rel <= 10 * tol or not float(np.abs(jac).max()) <= 1e-6 * float(kscale[0]):
@@ -721,19 +719,59 @@ def trace_critical_points(
     include_inside: bool = True, progress: Callable[[int, int], None] | None = None,
     known: Sequence[tuple[float, ArrayLike, str]] = (),
 ) -> Trace:
-    """Every critical point's path as ``parameter`` runs over ``value_range`` in ``steps``
-    grid steps (see the module docstring).
+    """Every critical point's path as one scene key runs over a range (the module docstring
+    says how branches are followed and why they end).
 
     A fresh search (seeding grid ``grid`` per side) runs at the first and last value and
     every ``search_every`` grid steps; a point it finds is followed back, so a larger
     ``search_every`` (the sandbox's while dragging) only misses pairs that are born and
-    vanish again between two searches. ``known``: critical points found elsewhere, as
-    ``(value, position (2,), kind)`` (the sandbox passes the ones on screen): each is on
-    the trace, followed both ways if no branch passes through it. ``progress(k, steps)``
-    is called after each step.
+    vanish again between two searches.
 
-    Raises :class:`~qhcore.scene.SceneError` for a parameter the scene does not have or a
-    range end the scene refuses."""
+    Parameters
+    ----------
+    scene
+        The scene.
+    parameter
+        The key path varied (:class:`ParameterFamily`: ``field.k_t``, ``obstacles[0].q`` or
+        ``obstacles.0.q``, ...).
+    value_range
+        The key's first and last value (either order).
+    steps
+        Grid steps over the range (branches take smaller steps where they need to).
+    search_every
+        A full critical-point search every this many steps.
+    tol
+        Convergence of every point, relative to the local field scale.
+    grid
+        Seeding grid per side of the searches.
+    include_inside
+        Also follow points inside obstacle bodies.
+    progress
+        Called as ``progress(k, steps)`` after each step.
+    known
+        Critical points found elsewhere, as ``(value, position (2,), kind)`` (the sandbox
+        passes the ones on screen): each is on the trace, followed both ways if no branch
+        passes through it.
+
+    Returns
+    -------
+    Trace
+        The branches (:class:`Branch`) and the events where they meet (:class:`TraceEvent`);
+        :func:`trace_to_json` is ``qh-sandbox trace --json``.
+
+    Raises
+    ------
+    SceneError
+        For a parameter the scene does not have or a range end the scene refuses.
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> tr = trace_critical_points(resolve_scene("fig4_holonomic_go_round"), "field.k_t",
+    ...                            (0.0, 1.0), steps=50)
+    >>> [(e.kind, e.change, round(e.value, 4)) for e in tr.events]
+    [('saddle-node', 'vanish', 0.6275)]
+    """
     if steps < 1 or search_every < 1:
         raise ValueError("steps and search_every must be at least 1")
     lo, hi = float(value_range[0]), float(value_range[1])
@@ -781,7 +819,7 @@ def trace_critical_points(
         if br.ends is None:
             br.ends = "range"
     _add_known(ctx, known, values, branches, match_r)
-    return _finish(ctx, branches, parameter, (lo, hi), steps, searches)
+    return _finish(ctx, branches, family.path, (lo, hi), steps, searches)
 
 
 def _follow(ctx: _Ctx, t0: float, z0: complex, sign: float, kind: str,

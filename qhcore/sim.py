@@ -2,7 +2,7 @@
 
 API (pure functions over frozen values; nothing is mutated, no module state)::
 
-    world = build_world(scene, k_t=None)        # World: compiled once per scene/slider change
+    world = build_world(scene, k_t=None)        # World (qhcore.world): once per scene/slider change
     world = world.with_(k_t=0.5)                # or build_world(edited_scene): cheap
     state = initial_state(world)                # SimState for the scene's robot (M = 1)
     state = initial_state(world, starts=(M, 2)) # many robots at once (basin maps)
@@ -10,7 +10,8 @@ API (pure functions over frozen values; nothing is mutated, no module state)::
     state = place_human(world, state, (x, y))   # the human dragged (walks on from there)
     state = place_robot(state, (x, y), index=0) # the robot dragged (outcome cleared)
     u     = robot_command(world, state)         # (M, 2) command each robot sees now
-    res   = simulate(world, duration, dt, progress=None)  # RunResult: final state, trajectory
+    res   = simulate(world, duration, dt, progress=None)  # RunResult: one robot's run
+    many  = simulate_many(world, starts, duration, dt)     # BatchResult: every robot's outcome
     bm    = basin_map(world, resolution, duration, dt, progress=None)  # BasinResult (batched)
     summary(world, state)                       # the contract's JSON dict for robot 0
     kinds = stuck_kinds(world, state)           # saddle / trap / short_of_goal per robot
@@ -22,19 +23,20 @@ front-wheel centre, eq. 6), ``velocity (M, 2)``, ``speed (M,)``, ``gear (M,)``, 
 human metrics. Keep stepping after an outcome: the physics goes on (a robot stuck at a
 saddle leaves it when k_t is raised); only a collided robot stays where it crashed.
 
-Outcomes (DESIGN.md contract): ``reached_goal`` = inside the goal radius and slower than
-1 % of max_speed (human runs: the human has arrived, the robot is within follow_distance of
-it and slow); ``stuck`` = slower than 1 % of max_speed for 2 s while not at the goal (in
-human runs, waiting within follow_distance of the human or of its last seen position is not
-being stuck); ``collision`` = the footprint (holonomic: a circle of ``robot.radius``; car:
-its body and wheels as rectangles, :func:`qhcore.robots.car_footprint`) overlaps an
-obstacle (circle or square: exact signed distances) or the human's body (the human's
-``radius`` round its centre); a start inside an obstacle is a collision at t = 0. The
-distances to the human that a run reports (and the follow band) are from the robot's body
-(:func:`body_distance`). ``timeout`` (set by
-:func:`simulate` / :func:`basin_map` at the end). :func:`simulate` stops at reached_goal
-or collision but runs on after stuck (latched with its time), so the final position is
-where the robot is caught.
+Outcomes (the names: :mod:`qhcore.outcomes`; the contract: ``docs/design.md``):
+``reached_goal`` = inside the goal radius and slower than 1 % of max_speed (human runs: the
+human has arrived, the robot is within follow_distance of it and slow); ``stuck`` = slower
+than 1 % of max_speed for 2 s while not at the goal (in human runs, waiting within
+follow_distance of the human or of its last seen position is not being stuck);
+``collision`` = the footprint (holonomic: a circle of ``robot.radius``; car: its body and
+wheels as rectangles, :func:`qhcore.robots.car_footprint`) overlaps an obstacle (circle or
+square: exact signed distances) or the human's body (the human's ``radius`` round its
+centre); a start inside an obstacle is a collision at t = 0. The distances to the human
+that a run reports (and the follow band) are from the robot's body (:func:`body_distance`).
+``timeout`` (set by :func:`simulate` / :func:`simulate_many` at the end).
+:func:`simulate` stops at reached_goal or collision but runs on after stuck (latched with
+its time), so the final position is where the robot is caught; :func:`simulate_many`
+records each robot at the first check after its outcome (every ``check_every`` steps).
 
 Human runs: before the human is first seen the robot patrols a circle round
 ``World.search_point``; once lost it drives to the last seen position (see
@@ -69,8 +71,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import cached_property
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -78,8 +79,22 @@ from numpy.typing import ArrayLike, NDArray
 from qhcore import human as hm
 from qhcore import robots as rb
 from qhcore.critical import KINDS
-from qhcore.field import CompiledField, compile_field, velocity
-from qhcore.scene import Scene
+from qhcore.field import velocity
+from qhcore.outcomes import (
+    COLLISION,
+    OUTCOMES,
+    REACHED_GOAL,
+    RUNNING,
+    STATUS_NAMES,
+    STUCK,
+    STUCK_KINDS,
+    TIMEOUT,
+    Outcome,
+    StuckKind,
+)
+from qhcore.sensed import SensedField
+from qhcore.types import FloatArray
+from qhcore.world import World, build_world, sensed_obstacle_terms, sensed_velocity
 
 __all__ = [
     "COLLISION",
@@ -91,6 +106,7 @@ __all__ = [
     "STUCK_KIND_NAMES",
     "TIMEOUT",
     "BasinResult",
+    "BatchResult",
     "RunResult",
     "SimState",
     "StuckKinds",
@@ -108,119 +124,19 @@ __all__ = [
     "select",
     "sensed_velocity",
     "simulate",
+    "simulate_many",
     "step",
     "stuck_kinds",
     "summary",
 ]
 
-RUNNING, REACHED_GOAL, STUCK, COLLISION, TIMEOUT = 0, 1, 2, 3, 4
-STATUS_NAMES = ("running", "reached_goal", "stuck", "collision", "timeout")
-OUTCOME_NAMES = STATUS_NAMES[1:]
+OUTCOME_NAMES = OUTCOMES
+"""Every outcome (:data:`qhcore.outcomes.OUTCOMES`; :data:`STATUS_NAMES` is "running" and
+these, by their codes :data:`RUNNING` ... :data:`TIMEOUT`)."""
 STOP_SPEED_FRACTION = 0.01
 """'Stopped' means slower than this fraction of max_speed."""
 STUCK_TIME = 2.0
 """Seconds of being stopped away from the goal that make a robot 'stuck'."""
-
-FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True, eq=False)
-class World:
-    """Everything constant during a step: the field, the robot's and the human's models.
-
-    Rebuild (``build_world``) or copy (``with_``) it when a slider or a drag changes the
-    scene; a :class:`SimState` stays valid across such changes.
-    """
-
-    field: CompiledField
-    """Obstacles and (for goal runs) the goal; in human runs the goal term is left out."""
-    bounds: tuple[tuple[float, float], tuple[float, float]]
-    model: Literal["holonomic", "car"] = "holonomic"
-    max_speed: float = 1.0
-    """units/s."""
-    sensor_range: float = math.inf
-    """units (inf: sees everything)."""
-    sensor_fade: float = 0.0
-    """Fade width inside the range, units (0: hard cut-off)."""
-    robot_radius: float = 0.0
-    """Holonomic footprint radius, units."""
-    heading_rad: float = math.pi / 2
-    start: tuple[float, float] = (0.0, 0.0)
-    car: rb.CarParams | None = None
-    human: hm.HumanParams | None = None
-    human_start: tuple[float, float] | None = None
-    goal_radius: float | None = None
-    search_point: tuple[float, float] = (0.0, 0.0)
-    """Centre of the patrol circle before the human is first seen, units."""
-    search_radius: float = 1.0
-    """Radius of that circle, units."""
-    max_accel: float | None = None
-    """Holonomic robot: limit on |dv/dt|, units/s^2 (None: none; the car's is in ``car``)."""
-    sensor_noise: float = 0.0
-    """Standard deviation of the noise on sensed obstacle and human positions, units."""
-    seed: int = 0
-    """Seed of the sensor noise (:func:`qhcore.robots.sensor_noise`)."""
-
-    def with_(self, **changes: Any) -> World:
-        """A copy with some attributes changed; ``k_t=`` changes the field's vortex gain."""
-        k_t = changes.pop("k_t", None)
-        out = replace(self, **changes)
-        if k_t is not None:
-            out = replace(out, field=out.field.with_(k_t=float(k_t)))
-        return out
-
-    @cached_property
-    def goal_field(self) -> CompiledField:
-        """The field without its obstacles (goal and uniform flow only)."""
-        return self.field.with_(centres=np.zeros((0, 2)), q=np.zeros(0),
-                                circulation=np.zeros(0), radii=np.zeros(0),
-                                square=np.zeros(0, bool))
-
-    @cached_property
-    def obstacle_field(self) -> CompiledField:
-        """The field of the obstacles alone (no goal, no uniform flow)."""
-        return self.field.with_(goal=None, uniform=(0.0, 0.0))
-
-    @property
-    def goal(self) -> tuple[float, float] | None:
-        return self.field.goal
-
-    @property
-    def r_min(self) -> float | None:
-        """Eq. 7 for a car, units; None for a holonomic robot."""
-        return None if self.car is None else self.car.r_min
-
-
-def build_world(scene: Scene, *, k_t: float | None = None, seed: int | None = None) -> World:
-    """The :class:`World` of a scene with a robot; ``k_t`` overrides ``scene.field.k_t`` and
-    ``seed`` the scene's ``simulation.seed`` (the sensor noise's)."""
-    robot = scene.robot
-    if robot is None:
-        raise ValueError("robot: the scene has no [robot] to simulate")
-    fld = compile_field(scene, k_t=k_t, include_human=False)
-    human = None if scene.human is None else hm.HumanParams.from_human(scene.human)
-    if human is not None:
-        fld = fld.with_(goal=None)
-    rng = math.inf if robot.sensor_range is None else robot.sensor_range
-    fade = (rb.DEFAULT_FADE_FRACTION * rng if robot.sensor_fade is None else robot.sensor_fade)
-    fade = 0.0 if not math.isfinite(fade) else min(fade, rng)
-    (x0, y0), (x1, y1) = scene.bounds
-    search = robot.search_point or (0.5 * (x0 + x1), 0.5 * (y0 + y1))
-    return World(
-        field=fld, bounds=scene.bounds, model=robot.model, max_speed=robot.max_speed,
-        sensor_range=rng, sensor_fade=fade, robot_radius=robot.radius,
-        heading_rad=robot.heading_rad, start=robot.position,
-        car=rb.CarParams.from_robot(robot) if robot.model == "car" else None,
-        human=human, human_start=None if scene.human is None else scene.human.position,
-        goal_radius=None if scene.goal is None or human is not None else scene.goal.radius,
-        search_point=(float(search[0]), float(search[1])),
-        search_radius=(1.5 * rb.full_lock_radius(robot.wheelbase or 1.0, robot.max_steer_rad)
-                       if robot.model == "car" else 0.5 * rng if math.isfinite(rng)
-                       else 0.1 * scene.extent),
-        max_accel=robot.max_accel, sensor_noise=robot.sensor_noise,
-        seed=int(seed if seed is not None else scene.simulation.seed if scene.simulation
-                 else 0),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -375,44 +291,6 @@ def leading_point(world: World, pose: FloatArray, gear: FloatArray) -> FloatArra
     return np.where((gear < 0)[:, None], rear, p)
 
 
-def _obstacle_terms(world: World, p: FloatArray, offsets: FloatArray | None) -> FloatArray:
-    """(M, 2) the sensed obstacle terms at points p (M, 2), each robot seeing obstacle i at
-    ``centre_i + offsets[m, i]`` (offsets (M, N, 2) or None): sensor weights from the surface
-    distance to the sensed body, then eq. 2. With no offsets this equals
-    ``velocity(world.obstacle_field, p, obstacle_weight=w)``."""
-    f = world.field
-    rel = p[:, None, :] - f.centres  # (M, N, 2)
-    if offsets is not None:
-        rel = rel - offsets
-    ax, ay = np.abs(rel[..., 0]), np.abs(rel[..., 1])
-    circ = np.sqrt(ax * ax + ay * ay) - f.radii
-    if f.square.any():
-        ox, oy = np.maximum(ax - f.radii, 0.0), np.maximum(ay - f.radii, 0.0)
-        sq = np.sqrt(ox * ox + oy * oy) + np.minimum(np.maximum(ax, ay) - f.radii, 0.0)
-        circ = np.where(f.square, sq, circ)
-    w = rb.sensor_weight(circ, world.sensor_range, world.sensor_fade)
-    dx, dy = rel[..., 0], rel[..., 1]
-    inv = w / np.maximum(dx * dx + dy * dy, f.core_radius**2)
-    c = f.k_t * f.circulation
-    return np.stack((((f.q * dx - c * dy) * inv).sum(-1), ((f.q * dy + c * dx) * inv).sum(-1)),
-                    axis=-1)
-
-
-def sensed_velocity(world: World, p: ArrayLike) -> FloatArray:
-    """The obstacle + goal command (..., 2) the robot sees at points p (..., 2): each
-    obstacle's terms weighted by the sensor weight of its surface distance (no human, no
-    speed cap). Its zeros are where a goal-seeking robot can stop. Equals
-    ``field.velocity(world.field, p, obstacle_weight=w)``."""
-    pts = np.asarray(p, dtype=np.float64)
-    f = world.field
-    if f.n_obstacles == 0:
-        return velocity(f, pts).astype(np.float64, copy=False)
-    d = rb.surface_distance(f.centres, f.radii, f.square, pts)
-    return velocity(f, pts, obstacle_weight=rb.sensor_weight(d, world.sensor_range,
-                                                             world.sensor_fade)
-                    ).astype(np.float64, copy=False)
-
-
 def _noise(world: World, state: SimState) -> FloatArray | None:
     """(M, N + 1, 2) this step's sensing offsets (obstacles, then the human), or None."""
     if world.sensor_noise <= 0:
@@ -458,9 +336,9 @@ def _command(world: World, state: SimState) -> _Command:
     noise = _noise(world, state)
     obstacle_noise = None if noise is None else noise[:, :-1]
     if noise is None:
-        u = sensed_velocity(world, p)  # the plain field (also what sensed.py analyses)
+        u = sensed_velocity(world, p)  # the plain field (what qhcore.sensed evaluates)
     elif world.field.n_obstacles:
-        u = _obstacle_terms(world, p, obstacle_noise) + velocity(world.goal_field, p)
+        u = sensed_obstacle_terms(world, p, obstacle_noise) + velocity(world.goal_field, p)
     else:
         u = velocity(world.field, p).astype(np.float64, copy=False)
     detected, h_seen = state.detected, None
@@ -478,7 +356,7 @@ def _command(world: World, state: SimState) -> _Command:
         if back.size and world.field.n_obstacles:
             pose = state.pose[back]
             lead = leading_point(world, pose, gear[back])
-            ub = _obstacle_terms(world, lead, None if obstacle_noise is None
+            ub = sensed_obstacle_terms(world, lead, None if obstacle_noise is None
                                  else obstacle_noise[back])
             ub = ub + velocity(world.goal_field, pose[:, :2])
             if hterm is not None:
@@ -634,14 +512,47 @@ class RunResult:
 def simulate(world: World, duration: float, dt: float, state: SimState | None = None,
              *, stop_when_done: bool = True,
              progress: Callable[[float], None] | None = None) -> RunResult:
-    """Run robot 0 (and the human) for ``duration`` s in steps of ``dt`` s.
+    """Run one robot (and the human) for ``duration`` s in steps of ``dt`` s.
 
-    The run stops early at "reached_goal" or "collision" (unless ``stop_when_done`` is
-    False). A "stuck" outcome is latched with its time but the run goes on to the end, so
-    the final position is where the robot is caught. An open run ends as "timeout".
-    ``progress(fraction)`` is called every :data:`PROGRESS_STEPS` steps. The trajectory
-    is kept in arrays allocated once (64 bytes a step: 10^7 steps once took 4 GB as lists)."""
+    Parameters
+    ----------
+    world
+        The world (:func:`build_world`).
+    duration, dt
+        Simulated time and the fixed step, s.
+    state
+        Where to start (default: the scene's robot at rest, :func:`initial_state`); it
+        must hold one robot (:func:`simulate_many` runs many).
+    stop_when_done
+        Stop early at "reached_goal" or "collision". A "stuck" outcome is latched with its
+        time but the run goes on to the end, so the final position is where the robot is
+        caught. An open run ends as "timeout".
+    progress
+        Called with the fraction done every :data:`PROGRESS_STEPS` steps.
+
+    Returns
+    -------
+    RunResult
+        The final state and the trajectory, kept in arrays allocated once (64 bytes a
+        step: 10^7 steps once took 4 GB as lists).
+
+    Raises
+    ------
+    ValueError
+        For a state of more than one robot (only the first would be followed).
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> w = build_world(resolve_scene("fig4_holonomic_trapped_kt0"))
+    >>> r = simulate(w, 20.0, 0.02)
+    >>> summary(w, r.final)["outcome"], round(float(r.pose[-1, 1]), 2)  # the saddle
+    ('stuck', -0.64)
+    """
     st = initial_state(world) if state is None else state
+    if st.n != 1:
+        raise ValueError(f"simulate runs one robot, the state has {st.n}: use "
+                         "simulate_many for many")
     n_steps = max(1, round(duration / dt))
     ts = np.empty(n_steps + 1)
     poses = np.empty((n_steps + 1, 4))
@@ -696,13 +607,38 @@ class BasinResult:
 def basin_map(world: World, resolution: int, duration: float, dt: float,
               progress: Callable[[float], None] | None = None,
               chunk: int = 50, batch: int | None = None) -> BasinResult:
-    """Start a robot at every node of a ``resolution x resolution`` grid over the bounds
-    (heading as in the scene), run them all, and record each one's outcome and time.
+    """The outcome of a robot started at every node of a grid over the bounds.
 
-    Robots run in batches of at most ``batch`` (default: :data:`BASIN_BATCH_TERMS` /
-    (obstacles + 1)), each robot keyed by its index, so the map is the same whatever the
-    batches. Finished robots are dropped every ``chunk`` steps; ``progress(fraction)`` is
-    called after each chunk."""
+    Robots run in batches of at most ``batch`` through :func:`simulate_many`, each robot
+    keyed by its index, so the map is the same whatever the batches.
+
+    Parameters
+    ----------
+    world
+        The world (:func:`build_world`); every robot heads as the scene's.
+    resolution
+        Starts per side.
+    duration, dt
+        Simulated time and the fixed step, s.
+    progress
+        Called with the fraction done after each chunk.
+    chunk
+        Steps between drop-outs of finished robots.
+    batch
+        Robots stepped at once (default: :data:`BASIN_BATCH_TERMS` / (obstacles + 1)).
+
+    Returns
+    -------
+    BasinResult
+        ``outcome`` and ``time`` (resolution, resolution), indexed [iy, ix].
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> bm = basin_map(build_world(resolve_scene("fig4_holonomic_trapped_kt0")), 3, 20.0, 0.05)
+    >>> sum(bm.counts().values())
+    9
+    """
     (x0, y0), (x1, y1) = world.bounds
     xs = np.linspace(x0, x1, resolution)
     ys = np.linspace(y0, y1, resolution)
@@ -715,36 +651,164 @@ def basin_map(world: World, resolution: int, duration: float, dt: float,
     size = -(-n // n_batches)  # batches of equal size
     outcome = np.empty(n, np.int8)
     otime = np.empty(n)
-    n_steps = max(1, round(duration / dt))
     for b in range(n_batches):
         ids = np.arange(b * size, min(n, (b + 1) * size))
-        state = initial_state(world, starts[ids], robot_ids=ids)
-        outcome[ids] = state.outcome
-        otime[ids] = state.outcome_time
-        active = ids[state.outcome == RUNNING]
-        state = select(state, np.flatnonzero(state.outcome == RUNNING))
-        done = 0
-        while done < n_steps and active.size:
-            for _ in range(min(chunk, n_steps - done)):
-                state = step(world, state, dt)
-            done += min(chunk, n_steps - done)
-            fin = state.outcome != RUNNING
-            outcome[active[fin]] = state.outcome[fin]
-            otime[active[fin]] = state.outcome_time[fin]
-            keep = np.flatnonzero(~fin)
-            active = active[keep]
-            state = select(state, keep)
+
+        def batch_progress(fraction: float, b: int = b) -> None:
             if progress is not None:
-                progress((b + done / n_steps) / n_batches)
-        outcome[active] = TIMEOUT
-        otime[active] = state.t
+                progress((b + fraction) / n_batches)
+
+        part = simulate_many(world, starts[ids], duration, dt, robot_ids=ids, check_every=chunk,
+                             progress=batch_progress)
+        outcome[ids] = part.outcome
+        otime[ids] = part.time
         if progress is not None:
             progress((b + 1) / n_batches)
     return BasinResult(xs=xs, ys=ys, outcome=outcome.reshape(resolution, resolution),
                        time=otime.reshape(resolution, resolution))
 
 
-STUCK_KIND_NAMES: tuple[str | None, ...] = (None, "saddle", "trap", "short_of_goal")
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """Every robot's run of :func:`simulate_many`; arrays over the M robots, in the order
+    of their starts."""
+
+    starts: FloatArray
+    """(M, 2) start positions, units."""
+    outcome: NDArray[np.int8]
+    """(M,) each robot's outcome code (:data:`STATUS_NAMES`; never ``RUNNING``)."""
+    time: FloatArray
+    """(M,) when it happened, s (the end of the run for a timeout)."""
+    final_position: FloatArray
+    """(M, 2) where each robot was when its outcome was recorded (at most ``check_every``
+    steps after it happened: a stuck robot is still caught there) or at the end, units."""
+    min_clearance: FloatArray
+    """(M,) smallest footprint-to-obstacle gap, units (inf with no obstacle)."""
+    stuck: StuckKinds | None
+    """Why each stuck robot is stuck (:func:`stuck_kinds`, where it was recorded), with
+    ``stuck_kinds=True``; else None."""
+    robot_steps: int
+    """Robot-steps stepped (finished robots drop out)."""
+    trajectory: FloatArray | None = None
+    """(S + 1, M, 2) every robot's position at every step from the start (nan after it was
+    recorded finished), with ``trajectories=True``; else None."""
+
+    @property
+    def n(self) -> int:
+        return int(self.outcome.shape[0])
+
+    def names(self) -> list[Outcome]:
+        """Each robot's outcome by name (:data:`qhcore.outcomes.OUTCOMES`)."""
+        return [OUTCOMES[c - 1] for c in self.outcome.tolist()]
+
+    def counts(self) -> dict[Outcome, int]:
+        """How many robots had each outcome (every outcome, zeros included)."""
+        return {name: int((self.outcome == code).sum())
+                for code, name in enumerate(OUTCOMES, start=1)}
+
+
+def simulate_many(world: World, starts: ArrayLike, duration: float, dt: float, *,
+                  robot_ids: ArrayLike | None = None, heading_rad: float | None = None,
+                  check_every: int = 25, stuck_kinds: bool = False,
+                  trajectories: bool = False,
+                  progress: Callable[[float], None] | None = None) -> BatchResult:
+    """Run a robot from each of ``starts`` (all at once, vectorised) and return every
+    robot's outcome.
+
+    Parameters
+    ----------
+    world
+        The world (:func:`build_world`); the human, if any, is shared by all robots.
+    starts
+        (M, 2) start positions, units. A start inside an obstacle is a collision at t = 0.
+    duration, dt
+        Simulated time and the fixed step, s.
+    robot_ids
+        (M,) each robot's id, which keys its sensor noise (default 0..M-1): a robot with
+        the same id runs the same whatever the others (see :func:`initial_state`).
+    heading_rad
+        The robots' start heading (default the scene's).
+    check_every
+        Steps between the checks that record and drop finished robots: a robot's outcome
+        and time are those latched by :func:`step` (to the step); its final position is
+        where it was at the check after.
+    stuck_kinds
+        Classify every stuck robot where it was recorded (:func:`stuck_kinds`).
+    trajectories
+        Keep every robot's position at every step (memory: 16 x (S + 1) x M bytes).
+    progress
+        Called with the fraction of the steps done after each check.
+
+    Returns
+    -------
+    BatchResult
+        Every robot's outcome, time, final position and clearance (robots still running
+        at the end are "timeout").
+
+    Examples
+    --------
+    >>> from qhcore.scene import resolve_scene
+    >>> w = build_world(resolve_scene("fig4_holonomic_trapped_kt0"))
+    >>> res = simulate_many(w, [[0.0, -1.5], [0.4, -1.5], [0.1, 0.0]], 30.0, 0.02)
+    >>> res.names()  # on the axis: the saddle; off it: round; in an obstacle
+    ['stuck', 'reached_goal', 'collision']
+    """
+    p = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
+    state = initial_state(world, p, heading_rad=heading_rad, robot_ids=robot_ids)
+    m = state.n
+    outcome = state.outcome.copy()
+    otime = state.outcome_time.copy()
+    clear = state.min_clearance.copy()
+    final = state.position.copy()
+    code = np.zeros(m, np.int8)
+    equilibrium = np.full((m, 2), np.nan)
+    goal_miss = np.full(m, np.nan)
+    n_steps = max(1, round(duration / dt))
+    traj = None
+    if trajectories:
+        traj = np.full((n_steps + 1, m, 2), np.nan)
+        traj[0] = state.position
+    active = np.flatnonzero(outcome == RUNNING)
+    state = select(state, active)
+    done, robot_steps = 0, 0
+    while done < n_steps and active.size:
+        k = min(check_every, n_steps - done)
+        for i in range(k):
+            state = step(world, state, dt)
+            if traj is not None:
+                traj[done + i + 1, active] = state.position
+        robot_steps += k * active.size
+        done += k
+        fin = state.outcome != RUNNING
+        if fin.any():
+            idx = active[fin]
+            outcome[idx] = state.outcome[fin]
+            otime[idx] = state.outcome_time[fin]
+            clear[idx] = state.min_clearance[fin]
+            final[idx] = state.position[fin]
+            stuck = np.flatnonzero(fin & (state.outcome == STUCK))
+            if stuck_kinds and stuck.size:
+                kinds = _stuck_kinds(world, select(state, stuck))
+                code[active[stuck]] = kinds.code
+                equilibrium[active[stuck]] = kinds.equilibrium
+                goal_miss[active[stuck]] = kinds.goal_miss
+            keep = np.flatnonzero(~fin)
+            active = active[keep]
+            state = select(state, keep)
+        if progress is not None:
+            progress(done / n_steps)
+    outcome[active] = TIMEOUT
+    otime[active] = state.t
+    clear[active] = state.min_clearance
+    final[active] = state.position
+    return BatchResult(
+        starts=p.copy(), outcome=outcome, time=otime, final_position=final,
+        min_clearance=clear, robot_steps=robot_steps, trajectory=traj,
+        stuck=StuckKinds(code=code, equilibrium=equilibrium, goal_miss=goal_miss)
+        if stuck_kinds else None)
+
+
+STUCK_KIND_NAMES: tuple[StuckKind | None, ...] = (None, *STUCK_KINDS)
 """Names of :attr:`StuckKinds.code` (0: not stuck, or no equilibrium found)."""
 NOT_STUCK, STUCK_SADDLE, STUCK_TRAP, STUCK_SHORT = 0, 1, 2, 3
 
@@ -760,7 +824,7 @@ class StuckKinds:
     goal_miss: FloatArray
     """(M,) that zero's distance from the goal, units (nan if none, or in human runs)."""
 
-    def names(self) -> list[str | None]:
+    def names(self) -> list[StuckKind | None]:
         return [STUCK_KIND_NAMES[c] for c in self.code.tolist()]
 
 
@@ -791,8 +855,6 @@ def stuck_kinds(world: World, state: SimState) -> StuckKinds:
     idx = np.flatnonzero(state.outcome == STUCK)
     if idx.size == 0:
         return StuckKinds(code=code, equilibrium=eq, goal_miss=miss)
-    from qhcore.sensed import SensedField  # here: qhcore.sensed imports this module
-
     sf = SensedField.from_world(world, state.human)
     pts, conv, kind = sf.equilibria_near(state.position[idx])
     saddle = conv & (kind == KINDS.index("saddle"))
@@ -814,12 +876,32 @@ def stuck_kinds(world: World, state: SimState) -> StuckKinds:
     return StuckKinds(code=code, equilibrium=eq, goal_miss=miss)
 
 
+_stuck_kinds = stuck_kinds  # (simulate_many's flag of that name shadows it)
+
+
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
 def summary(world: World, state: SimState, index: int = 0) -> dict[str, Any]:
-    """The ``simulate --json`` document (DESIGN.md contract) for robot ``index``."""
+    """The ``simulate --json`` document (``docs/design.md``, "Public contract") for one robot.
+
+    Parameters
+    ----------
+    world
+        The world it ran in.
+    state
+        The final state (:attr:`RunResult.final`).
+    index
+        Which robot of the state.
+
+    Returns
+    -------
+    dict
+        ``outcome`` (:data:`qhcore.outcomes.OUTCOMES`), ``time``, ``final_position``,
+        ``final_speed``, ``min_clearance``, ``collisions``, ``human`` (metrics or None), and
+        extra keys (``stuck_kind``, ``goal_miss``, ``model``, ``k_t``, ...).
+    """
     code = int(state.outcome[index])
     out: dict[str, Any] = {
         "outcome": STATUS_NAMES[code] if code else "timeout",
