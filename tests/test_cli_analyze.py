@@ -31,7 +31,7 @@ def test_subprocess_json_fig1(cli: CliRunner) -> None:
     res = cli("analyze", "fig1_two_obstacles_kt0", "--json")
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
-    assert list(doc) == ["critical_points"]
+    assert list(doc) == ["critical_points", "provenance"]  # no robot: no sensed points
     (cp,) = doc["critical_points"]
     assert cp["kind"] == "saddle"
     x, y = cp["position"]
@@ -135,7 +135,7 @@ def test_my_scenes_have_descriptions_and_the_numbers_they_state(
 
 def test_robot_scenes_add_the_robots_field(capsys: pytest.CaptureFixture[str]) -> None:
     doc = analyze_json(capsys, "fig4_holonomic_go_round")
-    assert list(doc) == ["critical_points", "sensed_critical_points"]
+    assert list(doc) == ["critical_points", "sensed_critical_points", "provenance"]
     sensed = doc["sensed_critical_points"]
     assert all(set(r) == set(doc["critical_points"][0]) | {"trap"} for r in sensed)
     stable = [r for r in sensed if r["kind"] == "stable node"]

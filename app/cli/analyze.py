@@ -22,6 +22,7 @@ import sys
 from typing import Any, TextIO
 
 from app.cli.common import load_cli_scene
+from app.cli.provenance import scene_provenance
 from qhcore import sim
 from qhcore.critical import critical_points_to_json, find_critical_points
 from qhcore.field import compile_field
@@ -48,6 +49,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         sensed = SensedField.from_world(sim.build_world(scene, k_t=args.k_t))
         doc["sensed_critical_points"] = critical_points_to_json(
             list(sensed.critical_points()))["critical_points"]
+    doc["provenance"] = scene_provenance("analyze", args, scene)
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")

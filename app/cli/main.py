@@ -1,8 +1,9 @@
 """The ``qh-sandbox`` command line: ``serve`` (the default), ``analyze``, ``trace``,
 ``simulate``, ``basin``, ``sweep``.
 
-Every subcommand that takes ``--json`` prints one JSON document on stdout. A bad scene or
-argument prints one line on stderr naming the problem and exits with status 2.
+Every subcommand that takes ``--json`` prints one JSON document on stdout, with its
+``provenance`` (:mod:`app.cli.provenance`: the version and the input's hash). A bad scene
+or argument prints one line on stderr naming the problem and exits with status 2.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from app.cli.common import (
     positive_float,
     seed_number,
 )
+from app.cli.provenance import version_text
 
 COMMANDS = ("serve", "analyze", "trace", "simulate", "basin", "sweep")
 
@@ -37,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Quasi-harmonic velocity potential fields (Nie & Necsulescu): "
         "the browser sandbox and headless analysis.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     serve = sub.add_parser("serve", help="serve the browser sandbox (the default command)")
@@ -173,7 +176,8 @@ def _serve(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if not args_list or (args_list[0] not in COMMANDS and args_list[0] not in ("-h", "--help")):
+    if not args_list or (args_list[0] not in COMMANDS
+                         and args_list[0] not in ("-h", "--help", "--version")):
         args_list = ["serve", *args_list]
     try:
         args = build_parser().parse_args(args_list)

@@ -49,6 +49,7 @@ from app.cli.common import (
     load_cli_scene,
     output_path,
 )
+from app.cli.provenance import scene_provenance
 from qhcore import sim
 from qhcore.scene import Scene
 
@@ -111,6 +112,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         except OSError as err:
             raise UsageError(f"--csv: {args.csv}: {err.strerror or err}") from None
         doc["csv"] = str(args.csv)
+    doc["provenance"] = scene_provenance("simulate", args, scene)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -195,6 +197,7 @@ def run_basin(args: argparse.Namespace) -> int:
         except OSError as err:
             raise UsageError(f"--png: {args.png}: {err.strerror or err}") from None
         doc["png"] = str(args.png)
+    doc["provenance"] = scene_provenance("basin", args, scene)
     if args.json:
         print(json.dumps(doc))
     else:

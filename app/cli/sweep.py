@@ -42,6 +42,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from app.cli.common import UsageError, output_path
+from app.cli.provenance import parquet_metadata, study_provenance
+from qhcore import __version__
 from qhcore import study as st
 
 PART_GLOB = "part-*.parquet"
@@ -118,7 +120,7 @@ class PartStore:
             self.directory.mkdir(parents=True, exist_ok=True)
             if not manifest.exists():
                 _write_atomic(manifest, json.dumps({
-                    "study_hash": plan.hash, "format": st.PLAN_FORMAT,
+                    "study_hash": plan.hash, "format": st.PLAN_FORMAT, "version": __version__,
                     "study": plan.study.name, "source": plan.source,
                     "tasks": len(plan.tasks), "keys": list(plan.keys)}, indent=2).encode())
         except OSError as err:
@@ -329,8 +331,9 @@ def run_sweep(args: argparse.Namespace) -> int:
             cluster.close()
     wall = time.perf_counter() - t0
     table = store.table()
+    prov = study_provenance(args, plan.study.name, plan.source, plan.hash)
     try:
-        write_table(table, out)
+        write_table(table.replace_schema_metadata(parquet_metadata(prov)), out)
     except OSError as err:
         raise UsageError(f"--out: {out}: {err.strerror or err}") from None
     cols = table.to_pydict()
@@ -344,7 +347,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         "execution": execution, "workers": workers, "wall_s": round(wall, 3),
         "robot_steps_run": robot_steps, "task_seconds_run": round(task_seconds, 3),
         "table": str(out), "summary": str(summary_path), "png": str(png_path),
-        **summary,
+        **summary, "provenance": prov,
     }
     try:
         plot_summary(png_path, doc)

@@ -23,6 +23,7 @@ import json
 import sys
 
 from app.cli.common import MAX_TRACE_WORK, Progress, UsageError, check_cost, load_cli_scene
+from app.cli.provenance import scene_provenance
 from qhcore.continuation import Trace, trace_critical_points, trace_to_json
 from qhcore.scene import SceneError
 
@@ -66,7 +67,9 @@ def run_trace(args: argparse.Namespace) -> int:
     if bar is not None:
         bar(1.0)
     if args.json:
-        json.dump(trace_to_json(trace), sys.stdout)
+        doc = trace_to_json(trace)
+        doc["provenance"] = scene_provenance("trace", args, scene)
+        json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
         return 0
     _table(scene.name, trace)
