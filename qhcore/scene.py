@@ -95,7 +95,7 @@ class SceneError(ValueError):
 
 # -- limits -------------------------------------------------------------------------------
 # What a scene may ask for, refused with a one-line SceneError before any expensive work
-# (README, "Limits", lists them with their reasons; the JSON Schema carries them too).
+# (docs/limits.md lists them with their reasons; the JSON Schema carries them too).
 
 MAX_FILE_BYTES = 1 << 20
 """Largest scene file, bytes (1 MiB): an upload or a file is refused unread beyond it."""

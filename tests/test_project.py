@@ -1,4 +1,5 @@
-"""Project rules: the README's commands are CI's, lint and types are clean, qhcore stays pure."""
+"""Project rules: the README's commands are CI's and it stays short, lint and types are clean,
+qhcore stays pure, the limits are documented with their values."""
 
 from __future__ import annotations
 
@@ -35,6 +36,17 @@ def test_ci_runs_the_readme_test_command() -> None:
 def test_readme_gives_the_run_command() -> None:
     readme = (ROOT / "README.md").read_text()
     assert "pip install -q -e . && .venv/bin/qh-sandbox" in readme
+
+
+def test_readme_is_short_and_its_links_resolve() -> None:
+    """What a newcomer needs first (about 150 lines at most); the rest is in docs/."""
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 150
+    targets = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", readme)
+    local = [t for t in targets if "://" not in t]
+    assert "docs/getting-started.md" in local and "docs/screenshot.png" in local
+    missing = [t for t in local if not (ROOT / t).exists()]
+    assert not missing, missing
 
 
 def test_ruff_is_clean() -> None:
@@ -78,19 +90,18 @@ def test_importing_qhcore_loads_no_front_end() -> None:
 
 
 def _spellings(value: float) -> set[str]:
-    """How the README may write a limit: 0.001, 100 000, 1e9, 1e7."""
+    """How the docs may write a limit: 0.001, 100 000, 1e9, 1e7."""
     out = {f"{value:g}", f"{value:.0e}".replace("e+0", "e").replace("e+", "e")}
     if float(value).is_integer():
         out.add(f"{int(value):,}".replace(",", " "))
     return out
 
 
-def test_readme_limits_section_cites_every_limit_with_its_value() -> None:
+def test_the_limits_page_cites_every_limit_with_its_value() -> None:
     from app.cli import common
     from qhcore import scene
 
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("\n## Limits\n", 1)[1].split("\n## ", 1)[0]
+    section = (ROOT / "docs" / "limits.md").read_text()
     rows = {m.group(1): line for line in section.splitlines()
             if (m := re.search(r"\(`([A-Z_]+)`\)", line.split("|")[1] if "|" in line else ""))}
     names = ["MAX_FILE_BYTES", "MAX_OBSTACLES", "MAX_WAYPOINTS", "MAX_LESSON_STEPS",
@@ -100,5 +111,5 @@ def test_readme_limits_section_cites_every_limit_with_its_value() -> None:
     cli = ["MAX_RUN_STEPS", "MAX_BASIN_RESOLUTION", "MAX_BASIN_WORK", "MAX_TRACE_WORK"]
     for name in names + cli:
         value = getattr(scene, name) if name in names else getattr(common, name)
-        assert name in rows, f"README's Limits table has no row for {name}"
+        assert name in rows, f"docs/limits.md's table has no row for {name}"
         assert any(s in rows[name] for s in _spellings(value)), (name, value, rows[name])

@@ -5,7 +5,7 @@ folder outside the clone, and every command runs there, never in the clone: ``qh
 serves its default scene and a websocket tab (the installed :class:`app.sandbox.wire.WireClient`)
 gets its panel and its first surface; ``analyze``, ``simulate``, ``basin`` and ``trace`` run on
 shipped scenes and ``sweep`` on a shipped study, all by name, with results checked against the
-paper and the README. The sdist holds the tree; unpacked in another folder and installed in
+paper and the docs. The sdist holds the tree; unpacked in another folder and installed in
 that environment, part of its own test suite passes there.
 
 About two minutes here (two cores shared): building 10 s, the environment 30 s (pip from the
@@ -144,8 +144,9 @@ def test_the_sdist_holds_the_tree(dists: Dists) -> None:
         names = {m.name.split("/", 1)[1] for m in tar.getmembers()
                  if m.isfile() and "/" in m.name}
     needed = {"README.md", "LICENSE", "CHANGELOG.md", "CITATION.cff", "pyproject.toml",
-              "MANIFEST.in", ".ci/run", "qhcore/ruff.toml", "tests/conftest.py",
+              "mkdocs.yml", "MANIFEST.in", ".ci/run", "qhcore/ruff.toml", "tests/conftest.py",
               "tests/waiting.py", "tests/limit_corners.py", "tests/browser/helpers.py",
+              "docs/index.md", "docs/design.md", "docs/hooks.py", "docs/api/field.md",
               "docs/screenshot.png", "static_scenes/_order.toml",
               "static_scenes/studies/fig4_kt_sweep.toml"}
     assert needed <= names, sorted(needed - names)
@@ -264,7 +265,7 @@ def test_basin_of_a_shipped_scene_by_name(installed: Installed) -> None:
 
 def test_trace_a_shipped_scene_by_name(installed: Installed) -> None:
     doc = installed.json("trace", "fig4_holonomic_go_round", "--steps", "20")
-    # the trapping saddle meets the goal's node at k_t = 0.6275 and both vanish (README)
+    # the trapping saddle meets the goal's node at k_t = 0.6275 and both vanish (docs)
     (event,) = doc["events"]
     assert event["kind"] == "saddle-node" and event["change"] == "vanish"
     assert event["value"] == pytest.approx(0.62748, abs=1e-4)
@@ -276,7 +277,7 @@ def test_sweep_a_shipped_study_by_name(installed: Installed) -> None:
                          "--no-progress")
     assert doc["execution"] == "local" and doc["workers"] == 1 and doc["n_runs"] == 90
     by_kt = {g["parameters"]["field.k_t"]: g["counts"] for g in doc["groups"]}
-    # the README's result: at k_t = 0 the three starts on the axis are stuck, from 0.2 none
+    # the docs' result: at k_t = 0 the three starts on the axis are stuck, from 0.2 none
     assert by_kt[0.0]["stuck"] == 3 and by_kt[0.0]["reached_goal"] == 12
     assert all(c["reached_goal"] == 15 for k, c in by_kt.items() if k >= 0.2)
     meta = json.loads(pq.read_schema(installed.home / "fig4.parquet").metadata[PARQUET_KEY])

@@ -6,7 +6,7 @@ as one line on stderr and exits with :data:`EXIT_USAGE`. Every subcommand module
 these from here (never from ``app.cli.main``), so ``python -m app.main`` and the
 ``qh-sandbox`` script share one class.
 
-Limits (README, "Limits"): a run that would cost more than the interactive limits below
+Limits (docs/limits.md): a run that would cost more than the interactive limits below
 (about a minute on a 2-core laptop) is refused in one line before any work, unless
 ``--allow-long`` is given; then only the hard caps hold, and a progress bar with the time
 left goes to stderr. The scene limits (:mod:`qhcore.scene`) hold everywhere, flag or not.

@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_allow_long(p: argparse.ArgumentParser) -> None:
     p.add_argument(ALLOW_LONG, action="store_true",
                    help="run even beyond the interactive limits (about a minute of work; "
-                   "see README, Limits), up to the hard caps, with a progress bar on stderr")
+                   "see docs/limits.md), up to the hard caps, with a progress bar on stderr")
 
 
 def _int(text: str) -> int:

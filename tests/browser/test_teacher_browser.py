@@ -53,7 +53,7 @@ def pose(cam: Any) -> np.ndarray:
 
 def test_the_default_scene_opens_framed_with_its_key(teacher: Any, ui: Any) -> None:
     """The first thing a class sees: the default scene in its overview, the key and the
-    axes in the view (the README's screenshot, at 1280x800)."""
+    axes in the view (the README's and the docs' screenshot, at 1280x800)."""
     _srv, page, sb, (w, h) = teacher
     ui.wait_for(lambda: sb.loop.stats.camera == "overview" and not sb.state.has_dirty(),
                 what="the default scene's overview")

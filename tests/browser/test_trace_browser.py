@@ -86,7 +86,7 @@ def test_trace_draws_follows_k_t_and_a_drag(tab: Any, ui: Any) -> None:
     ui.settle(page)
     diff = np.abs(ui.canvas_pixels(page).astype(int) - before_px.astype(int)).sum(-1)
     assert (diff > 60).mean() > 0.002, "the trace's paths are not on the canvas"
-    page.screenshot(path=str(DOCS / "trace.png"))  # the README's picture of the trace
+    page.screenshot(path=str(DOCS / "trace.png"))  # the docs' picture of the trace
 
     # k_t: the marker moves, the trace comes from the cache
     computed = sb.loop.stats.trace_ms
