@@ -3,6 +3,7 @@ software at pyproject's version, with the paper as its reference; LICENSE is pyp
 
 from __future__ import annotations
 
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -13,9 +14,18 @@ ROOT = Path(__file__).resolve().parent.parent
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
 
 
+def _cffconvert() -> Any:
+    try:
+        import cffconvert
+    except ImportError:
+        if os.environ.get("CI"):  # .ci/run installs the test extra, which has it
+            pytest.fail("cffconvert is missing: the test extra should bring it")
+        pytest.skip("no cffconvert (pip install -e '.[test]')")
+    return cffconvert
+
+
 def _citation() -> Any:
-    cffconvert = pytest.importorskip("cffconvert")
-    return cffconvert.Citation((ROOT / "CITATION.cff").read_text(encoding="utf-8"))
+    return _cffconvert().Citation((ROOT / "CITATION.cff").read_text(encoding="utf-8"))
 
 
 def test_citation_is_valid_cff_1_2_0() -> None:
@@ -25,7 +35,7 @@ def test_citation_is_valid_cff_1_2_0() -> None:
 
 def test_the_schema_check_can_fail() -> None:
     """The same check refuses the file without its title (so the test above can fail)."""
-    cffconvert = pytest.importorskip("cffconvert")
+    cffconvert = _cffconvert()
     text = (ROOT / "CITATION.cff").read_text(encoding="utf-8")
     broken = "\n".join(line for line in text.splitlines() if not line.startswith("title:"))
     with pytest.raises(Exception, match="'title' is a required property"):

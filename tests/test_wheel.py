@@ -87,7 +87,12 @@ def _pip(python: Path, *args: str, cwd: Path) -> None:
 
 @pytest.fixture(scope="module")
 def dists(tmp_path_factory: pytest.TempPathFactory) -> Dists:
-    pytest.importorskip("build")
+    try:
+        import build  # noqa: F401
+    except ImportError:
+        if os.environ.get("CI"):  # .ci/run installs the test extra, which has it
+            pytest.fail("the 'build' package is missing: the test extra should bring it")
+        pytest.skip("no 'build' package (pip install -e '.[test]')")
     out = tmp_path_factory.mktemp("dist")
     res = subprocess.run([sys.executable, "-m", "build", "--outdir", str(out), str(ROOT)],
                          cwd=out, env=CLEAN_ENV, capture_output=True, text=True, timeout=600,
