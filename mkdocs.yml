@@ -67,12 +67,11 @@ nav:
   - The sandbox and its lessons: sandbox.md
   - Teaching with it in class: teaching.md
   - Scenes: scenes.md
+  - "Gallery: the paper's figures": gallery.md
   - Command line: cli.md
   - Limits: limits.md
   - Parameter studies: studies.md
   - Scaling out on a cluster: cluster.md
-  # - Gallery: gallery.md    (the paper's figures made by `qh-sandbox figures`: add it here
-  #                           with docs/gallery.md and docs/figures/)
   - API reference:
       - api/index.md
       - qhcore.scene: api/scene.md

@@ -40,9 +40,13 @@ def _doc(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, Any]:
     ["trace", "fig4_holonomic_go_round", "--steps", "5", "--json"],
     ["simulate", "fig4_holonomic_go_round", "--duration", "1", "--json"],
     ["basin", "fig4_holonomic_trapped_kt0", "--resolution", "3", "--duration", "1", "--json"],
+    ["plot", "fig1_two_obstacles_kt0", "--out", "{tmp}/p.svg", "--json"],
 ], ids=lambda a: a[0])
 def test_every_json_document_names_the_version_the_command_and_the_scene(
-        argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+        argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    if argv[0] == "plot":
+        pytest.importorskip("matplotlib")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     doc = _doc(capsys, *argv)
     prov = doc["provenance"]
     assert prov["software"] == "qh-sandbox" and prov["version"] == PYPROJECT_VERSION
@@ -55,9 +59,22 @@ def test_every_json_document_names_the_version_the_command_and_the_scene(
         assert "critical_points" in doc and "sensed_critical_points" in doc
     elif argv[0] == "trace":
         assert "branches" in doc and "events" in doc
+    elif argv[0] == "plot":
+        assert doc["format"] == "svg" and Path(doc["out"]).is_file()
     elif argv[0] == "simulate":
         assert {"outcome", "time", "final_position", "final_speed", "min_clearance",
                 "collisions", "human"} <= set(doc)
+
+
+def test_figures_names_the_version_and_its_arguments(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    doc = _doc(capsys, "figures", "--out", str(tmp_path), "--only", "fig1_velocity_commands",
+               "--dpi", "50", "--json")
+    prov = doc["provenance"]
+    assert prov["version"] == PYPROJECT_VERSION and prov["command"] == "figures"
+    assert prov["arguments"]["only"] == ["fig1_velocity_commands"]
+    assert [f["name"] for f in doc["figures"]] == ["fig1_velocity_commands"]
 
 
 def test_the_scene_hash_is_the_scenes_not_its_files(tmp_path: Path,

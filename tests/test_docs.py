@@ -68,7 +68,7 @@ def test_the_cli_reference_is_the_parsers_help_for_every_subcommand(site: Path) 
 
 
 def test_every_figure_names_the_command_that_makes_it() -> None:
-    """An image in the docs or the README is followed, within its paragraph or the next, by
+    """An image in the docs or the README is followed, before the next image or heading, by
     the command (`qh-sandbox ...`) or the test (`tests/browser/...`) that makes it."""
     figures = 0
     for page in [*DOCS.rglob("*.md"), ROOT / "README.md"]:
@@ -77,10 +77,12 @@ def test_every_figure_names_the_command_that_makes_it() -> None:
             if not line.lstrip().startswith("!["):
                 continue
             figures += 1
-            after = "\n".join(lines[i + 1:i + 6])
+            end = next((j for j in range(i + 1, len(lines))
+                        if lines[j].lstrip().startswith(("![", "#"))), len(lines))
+            after = "\n".join(lines[i + 1:end])
             assert re.search(r"qh-sandbox (sweep|plot|figures|basin|trace)|tests/browser/",
                              after), f"{page.name}:{i + 1}: no command beside {line[:60]}"
             image = re.search(r"\]\(([^)]+)\)", line)
             assert image is not None
             assert (page.parent / image.group(1)).is_file(), (page.name, image.group(1))
-    assert figures >= 6
+    assert figures >= 13
