@@ -106,7 +106,7 @@ class SceneError(ValueError):
 
 # -- limits -------------------------------------------------------------------------------
 # What a scene may ask for, refused with a one-line SceneError before any expensive work
-# (README, "Limits", lists them with their reasons; the JSON Schema carries them too).
+# (docs/limits.md lists them with their reasons; the JSON Schema carries them too).
 # MAX_MAGNITUDE (the largest |value| of any number) is qhcore._models'.
 
 MAX_FILE_BYTES = 1 << 20

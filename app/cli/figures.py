@@ -56,6 +56,7 @@ from app.cli.plot_files import (
     save_figure,
     style,
 )
+from app.cli.provenance import provenance
 from qhcore import sim
 from qhcore.field import compile_field, velocity
 
@@ -448,7 +449,7 @@ def run_figures(args: argparse.Namespace) -> int:
             print(f"wrote {path} ({fig.figure})", flush=True)
     if args.json:
         print(json.dumps({"out": str(out_dir), "format": fmt, "dpi": args.dpi,
-                          "figures": records}))
+                          "figures": records, "provenance": provenance("figures", args)}))
     return 0
 
 

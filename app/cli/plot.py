@@ -57,6 +57,7 @@ from app.cli.plot_files import (
     save_figure,
     style,
 )
+from app.cli.provenance import scene_provenance
 from qhcore import sim
 from qhcore.critical import critical_points_to_json, find_critical_points
 from qhcore.field import compile_field
@@ -243,7 +244,7 @@ def make_plot(args: argparse.Namespace) -> dict[str, Any]:
         save_figure(fig, out, fmt, args.dpi, "--out")
     pixels = [round(size[0] * args.dpi), round(size[1] * args.dpi)] if fmt == "png" else None
     return {"out": str(out), "format": fmt, "dpi": args.dpi, "size_in": list(size),
-            "pixels": pixels, **doc}
+            "pixels": pixels, **doc, "provenance": scene_provenance("plot", args, scene)}
 
 
 def describe(doc: dict[str, Any]) -> str:

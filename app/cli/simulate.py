@@ -61,6 +61,7 @@ from app.cli.plot_files import (
     plot_path,
     require_matplotlib,
 )
+from app.cli.provenance import scene_provenance
 from qhcore import sim
 from qhcore.field import compile_field, inside_obstacles
 from qhcore.scene import Scene
@@ -125,6 +126,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         except OSError as err:
             raise UsageError(f"--csv: {args.csv}: {err.strerror or err}") from None
         doc["csv"] = str(args.csv)
+    doc["provenance"] = scene_provenance("simulate", args, scene)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -216,6 +218,7 @@ def run_basin(args: argparse.Namespace) -> int:
         except OSError as err:
             raise UsageError(f"--png: {args.png}: {err.strerror or err}") from None
         doc["png"] = str(args.png)
+    doc["provenance"] = scene_provenance("basin", args, scene)
     if args.json:
         print(json.dumps(doc))
     else:

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from app.cli.common import MAX_TRACE_WORK, Progress, UsageError, check_cost, load_cli_scene
 from app.cli.plot_files import PRINT_DPI, check_size, plot_path, require_matplotlib
+from app.cli.provenance import scene_provenance
 from app.cli.trace_figure import trace_title, write_trace_plot
 from qhcore.continuation import Trace, trace_critical_points, trace_to_json
 from qhcore.scene import Scene, SceneError
@@ -61,6 +62,7 @@ def run_trace(args: argparse.Namespace) -> int:
         doc = trace_to_json(trace)
         if plot is not None:
             doc["plot"] = str(plot)
+        doc["provenance"] = scene_provenance("trace", args, scene)
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
         return 0

@@ -1,7 +1,7 @@
 """Scene keys, outcomes and critical-point kinds in words, with their units, for plots.
 
 A plot says ``k_t (vortex gain)``, not ``field.k_t``, and ``reached the goal``, not
-``reached_goal``. Units are the shipped scenes' (metres, seconds: DESIGN.md, "The field");
+``reached_goal``. Units are the shipped scenes' (metres, seconds: docs/design.md, "The field");
 a key this module does not know is shown as it is.
 
 >>> parameter_label("field.k_t")
