@@ -74,16 +74,22 @@ nav:
   - Scaling out on a cluster: cluster.md
   - API reference:
       - api/index.md
+      - "qhcore: the main API": api/qhcore.md
       - qhcore.scene: api/scene.md
+      - qhcore.keys: api/keys.md
       - qhcore.field: api/field.md
       - qhcore.critical: api/critical.md
       - qhcore.continuation: api/continuation.md
       - qhcore.streamlines: api/streamlines.md
       - qhcore.sensed: api/sensed.md
+      - qhcore.sensed_critical: api/sensed_critical.md
       - qhcore.robots: api/robots.md
       - qhcore.human: api/human.md
+      - qhcore.world: api/world.md
       - qhcore.sim: api/sim.md
+      - qhcore.outcomes: api/outcomes.md
       - qhcore.study: api/study.md
+      - qhcore.types: api/types.md
   - Design notes: design.md
   - Development: development.md
   - Changelog: changelog.md
