@@ -153,7 +153,7 @@ def test_the_sdist_holds_the_tree(dists: Dists) -> None:
               "tests/waiting.py", "tests/limit_corners.py", "tests/browser/helpers.py",
               "docs/index.md", "docs/design.md", "docs/hooks.py", "docs/api/field.md",
               "docs/screenshot.png", "static_scenes/_order.toml",
-              "static_scenes/studies/fig4_kt_sweep.toml"}
+              "static_scenes/studies/fig4_kt_sweep.toml", "examples/saddles.py"}
     assert needed <= names, sorted(needed - names)
     git = shutil.which("git")
     listed = subprocess.run([git, "ls-files"], cwd=ROOT, capture_output=True, text=True,
