@@ -18,13 +18,15 @@ from qhcore import critical as qcrit
 from qhcore import streamlines as qstream
 from qhcore.field import CompiledField, GridSample
 from qhcore.sensed import SensedField
-
-Bounds = tuple[tuple[float, float], tuple[float, float]]
+from qhcore.types import Bounds, Point
 
 
 @dataclass(frozen=True)
-class CriticalPoint:
-    position: tuple[float, float]
+class CriticalMarker:
+    """A critical point as the sandbox draws and lists it (picklable: a worker process
+    sends it to the loop); qhcore's own records carry the Jacobian and more."""
+
+    position: Point
     """Scene units."""
     kind: str
     eigenvalues: tuple[complex, ...]
@@ -38,14 +40,14 @@ class CriticalPoint:
 class RestAnnulus:
     """A ring of rest points round a standing human with nothing else acting (units)."""
 
-    center: tuple[float, float]
+    center: Point
     inner_radius: float
     outer_radius: float
 
 
-def _records(found: Sequence[qcrit.CriticalPoint]) -> list[CriticalPoint]:
+def _records(found: Sequence[qcrit.CriticalPoint]) -> list[CriticalMarker]:
     return [
-        CriticalPoint((float(c.position[0]), float(c.position[1])), str(c.kind),
+        CriticalMarker((float(c.position[0]), float(c.position[1])), str(c.kind),
                       tuple(complex(e) for e in np.asarray(c.eigenvalues).ravel()),
                       bool(c.inside_obstacle), bool(getattr(c, "trap", False)))
         for c in found
@@ -53,7 +55,7 @@ def _records(found: Sequence[qcrit.CriticalPoint]) -> list[CriticalPoint]:
 
 
 def critical_points(field: CompiledField, bounds: Bounds, sample: GridSample | None = None
-                    ) -> tuple[list[CriticalPoint], list[RestAnnulus]]:
+                    ) -> tuple[list[CriticalMarker], list[RestAnnulus]]:
     """Every stagnation point inside the bounds (``qhcore.critical``), and the rest
     annuli of a standing human."""
     found = qcrit.find_critical_points(field, bounds, sample=sample)
@@ -62,7 +64,7 @@ def critical_points(field: CompiledField, bounds: Bounds, sample: GridSample | N
     return _records(found), rings
 
 
-def sensed_critical_points(sensed: SensedField) -> list[CriticalPoint]:
+def sensed_critical_points(sensed: SensedField) -> list[CriticalMarker]:
     """Every zero of the robot's field, traps flagged (``qhcore.sensed``)."""
     return _records(sensed.critical_points())
 

@@ -8,7 +8,8 @@ for the client's field of view and aspect; a scene of 160 m whose block fills a 
 framed on the block, not on empty bounds.
 
 Poses are pure functions; :func:`fly` moves a viser camera and :func:`set_reset_pose`
-makes a pose what viser's own *Reset View* returns to.
+makes a pose what viser's own *Reset View* returns to. (The robot's pose is another
+thing: :class:`app.sandbox.simulation.RobotPose`.)
 """
 
 from __future__ import annotations
@@ -18,16 +19,16 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 import viser
-from viser import _messages
 
+from app.sandbox import viser_compat as compat
 from qhcore.scene import Scene
+from qhcore.types import Bounds, Point
 
-__all__ = ["Box", "Pose", "fit_clip", "fly", "interest_box", "overview_pose", "set_reset_pose",
+__all__ = ["ViewPose", "fit_clip", "fly", "interest_box", "overview_pose", "set_reset_pose",
            "top_pose", "view_range"]
 
-Box = tuple[tuple[float, float], tuple[float, float]]
-Pose = tuple[tuple[float, float, float], tuple[float, float, float]]
-"""``(position, look_at)``, world units (z up)."""
+ViewPose = tuple[tuple[float, float, float], tuple[float, float, float]]
+"""A camera's ``(position, look_at)``, world units (z up)."""
 
 OVERVIEW_ELEVATION_DEG = 67.0
 """The overview looks at the scene from the -y side, this far above the horizon."""
@@ -44,8 +45,8 @@ FAR = 1000.0
 """Far clipping plane, times the extent (the orbit may go out to a third of it)."""
 
 
-def interest_box(scene: Scene, points: Iterable[tuple[float, float]] = (),
-                 robot_xy: tuple[float, float] | None = None, margin: float = 0.12) -> Box:
+def interest_box(scene: Scene, points: Iterable[Point] = (),
+                 robot_xy: Point | None = None, margin: float = 0.12) -> Bounds:
     """The box round what matters in a scene (see the module docstring), grown by
     ``margin`` of its size, cut at the bounds (or at what reaches past them: a sensor
     circle); ``points`` are extra points to include (critical points), ``robot_xy`` where
@@ -96,8 +97,8 @@ def interest_box(scene: Scene, points: Iterable[tuple[float, float]] = (),
     return (x0, y0), (x1, y1)
 
 
-def _frame(box: Box, relief: float, elevation_deg: float, fov_rad: float,
-           aspect: float) -> Pose:
+def _frame(box: Bounds, relief: float, elevation_deg: float, fov_rad: float,
+           aspect: float) -> ViewPose:
     """The camera at ``elevation_deg`` on the -y side of ``box`` (and heights up to
     ``relief``) at the distance where the box fills :data:`FILL` of the view's half-size
     on its tightest side (bisection on the pinhole projection of the box's corners)."""
@@ -131,7 +132,7 @@ def _frame(box: Box, relief: float, elevation_deg: float, fov_rad: float,
 
 
 def overview_pose(scene: Scene, fov_rad: float = math.radians(75.0), aspect: float = 1.0,
-                  box: Box | None = None, relief: float | None = None) -> Pose:
+                  box: Bounds | None = None, relief: float | None = None) -> ViewPose:
     """The overview: from the -y side at :data:`OVERVIEW_ELEVATION_DEG`, framing ``box``
     (default :func:`interest_box`) and the surface's relief (default a quarter of the
     extent) for a vertical field of view ``fov_rad`` and width/height ``aspect``."""
@@ -141,7 +142,7 @@ def overview_pose(scene: Scene, fov_rad: float = math.radians(75.0), aspect: flo
 
 
 def top_pose(scene: Scene, fov_rad: float = math.radians(75.0), aspect: float = 1.0,
-             box: Box | None = None, relief: float | None = None) -> Pose:
+             box: Bounds | None = None, relief: float | None = None) -> ViewPose:
     """Straight down on ``box`` (default :func:`interest_box`), +y up the screen."""
     return _frame(interest_box(scene) if box is None else box,
                   0.25 * scene.extent if relief is None else relief,
@@ -176,7 +177,7 @@ def fit_clip(cam: viser.CameraHandle, extent: float, close: float | None = None)
     cam.max_orbit_distance = hi
 
 
-def fly(cam: viser.CameraHandle, pose: Pose) -> None:
+def fly(cam: viser.CameraHandle, pose: ViewPose) -> None:
     """Move a client's camera to ``pose`` (z up)."""
     position, look_at = pose
     cam.up_direction = (0.0, 0.0, 1.0)
@@ -185,18 +186,11 @@ def fly(cam: viser.CameraHandle, pose: Pose) -> None:
     cam.look_at = look_at
 
 
-def set_reset_pose(clients: Sequence[viser.ClientHandle], pose: Pose) -> None:
+def set_reset_pose(clients: Sequence[viser.ClientHandle], pose: ViewPose) -> None:
     """Make ``pose`` what viser's *Reset View* returns to, for these clients only (it
     returned to the server's initial camera: after a scene switch, an empty canvas).
-
-    viser has no per-client API for it; its initial-camera messages, sent to one client's
-    connection, are what its own ``initial_camera`` broadcasts. They are the same message
-    types as a camera move, and viser's send buffer keeps only the last of a type per send
-    window: send them in a window of their own (flush between), never with a move."""
+    viser has no API for it (:func:`app.sandbox.viser_compat.send_initial_camera`): send it
+    in a send window of its own (flush between), never with a move."""
     position, look_at = pose
     for client in clients:
-        conn = client._websock_connection
-        conn.queue_message(_messages.SetCameraLookAtMessage(look_at=look_at, initial=True))
-        conn.queue_message(_messages.SetCameraPositionMessage(position=position, initial=True))
-        conn.queue_message(_messages.SetCameraUpDirectionMessage(position=(0.0, 0.0, 1.0),
-                                                                 initial=True))
+        compat.send_initial_camera(client, position, look_at)

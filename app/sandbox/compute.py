@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.sandbox.analysis import (
-    CriticalPoint,
+    CriticalMarker,
     RestAnnulus,
     critical_points,
     sensed_critical_points,
@@ -152,7 +152,7 @@ class FieldFrame:
     """(M, 2, 3) RGB at both ends (black-red-yellow-white, slow to fast)."""
     line_speeds: tuple[float, float] | None
     """The speeds (units/s) the streamlines' colour ramp runs between, or None."""
-    critical: list[CriticalPoint]
+    critical: list[CriticalMarker]
     rest_annuli: list[RestAnnulus]
     arrow_points: NDArray[np.float32]
     """(K, 2, 3) command arrows (tail, head) on the surface; empty unless asked for."""
@@ -201,7 +201,7 @@ def compute_frame(req: FieldRequest, check: Callable[[str], None] | None = None
     nx, ny = grid_shape(scene.bounds, req.n_vertices)
     sensed: SensedField | None = None
     rings: list[RestAnnulus] = []
-    crit: list[CriticalPoint] = []
+    crit: list[CriticalMarker] = []
     if req.surface == "robot" and scene.robot is not None:
         world = sim.build_world(scene)
         sensed = SensedField.from_world(world, hs)

@@ -1,32 +1,33 @@
-"""What says what the view shows: the key (in the view's corner) and axes with ticks.
+"""What says what the view shows: the key (in the view's corner), the panel's legend and
+the axes' ticks and labels.
 
 The key's HTML (:func:`key_html`) names the surface quantity and its colour range with
 units, the critical-point markers by kind, and the streamlines' colours exactly as drawn
 (the black-red-yellow-white ramp over the 5th-95th percentile of the lines' speeds); the
-page mirrors it over the 3D view (:mod:`app.sandbox.page`). The axes (:func:`draw_axes`)
-run along the bounds' lower and left edges on the ground, with ticks at round values in
-scene units.
+page mirrors it over the 3D view (:mod:`app.sandbox.page`). The axes
+(:mod:`app.sandbox.layers.axes` draws them) run along the bounds' lower and left edges on
+the ground, with ticks at round values in scene units (:func:`axis_labels`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import viser
 from numpy.typing import NDArray
 
+from app.sandbox.markers import INSIDE_RGB, KIND_RGB, TRAP_RGB
 from app.sandbox.surface import HeightMap, colormap, hot_colours
 from qhcore.scene import Scene
 
-__all__ = ["AXIS_FONT", "AxisLabel", "AxisNodes", "axis_labels", "draw_axes", "key_html",
-           "nice_ticks", "tick_texts"]
+__all__ = ["AXIS_FONT", "AxisLabel", "axis_labels", "key_html", "legend_html", "nice_ticks",
+           "tick_texts"]
 
-MARKERS = (("saddle", (230, 60, 60)), ("stable node", (40, 160, 255)),
-           ("trap (robot's view)", (230, 0, 230)), ("inside a body", (150, 150, 150)))
-"""Marker colours of the key (the same as app.sandbox.draw's)."""
+MARKERS = (("saddle", KIND_RGB["saddle"]), ("stable node", KIND_RGB["stable node"]),
+           ("trap (robot's view)", TRAP_RGB), ("inside a body", INSIDE_RGB))
+"""Marker colours of the key (the markers' own: app.sandbox.markers)."""
 AXIS_FONT = 0.85
 """The axes' labels' size relative to the critical points' labels."""
 
@@ -118,39 +119,6 @@ def key_html(mode: str, hm: HeightMap, line_speeds: tuple[float, float] | None,
             f'font-size:{size}">{"".join(rows)}</div>')
 
 
-@dataclass
-class AxisNodes:
-    frame: viser.FrameHandle | None = None
-    key: tuple[object, ...] | None = None
-    labels: list[viser.LabelHandle] = field(default_factory=list)
-
-
-def draw_axes(api: viser.SceneApi, nodes: AxisNodes, scene: Scene, font: float,
-              presentation: bool) -> None:
-    """x and y axes on the ground along the bounds' lower and left edges, ticks at round
-    values, labelled in scene units (m)."""
-    key = (scene.bounds, round(font, 2), presentation)
-    if nodes.frame is not None and key == nodes.key and not nodes.frame._impl.removed:
-        return
-    if nodes.frame is not None and not nodes.frame._impl.removed:
-        nodes.frame.remove()
-    nodes.key = key
-    (x0, y0), (x1, y1) = scene.bounds
-    ext = scene.extent
-    tick = 0.012 * ext
-    nodes.frame = api.add_frame("/axes", show_axes=False)
-    xt, yt = nice_ticks(x0, x1), nice_ticks(y0, y1)
-    segs = [[[x0, y0, 0.0], [x1, y0, 0.0]], [[x0, y0, 0.0], [x0, y1, 0.0]]]
-    segs += [[[x, y0, 0.0], [x, y0 - tick, 0.0]] for x in xt]
-    segs += [[[x0, y, 0.0], [x0 - tick, y, 0.0]] for y in yt]
-    api.add_line_segments("/axes/lines", np.asarray(segs, dtype=np.float32), (40, 40, 40),
-                          thickness=3.0 if presentation else 1.5, thickness_units="screen")
-    small = AXIS_FONT * font
-    nodes.labels = [api.add_label(f"/axes/{spec.name}", spec.text, position=spec.position,
-                                  anchor=spec.anchor, font_screen_scale=small)
-                    for spec in axis_labels(scene)]
-
-
 @dataclass(frozen=True)
 class AxisLabel:
     """One axis label: its text, where it is (world, m) and which of its sides is there."""
@@ -181,3 +149,22 @@ def axis_labels(scene: Scene) -> list[AxisLabel]:
     out.append(AxisLabel("x_name", "x, m", (x1, y0 - 4 * tick, 0.0), "top-right"))
     out.append(AxisLabel("y_name", "y, m", (x0 - 4 * tick, y1, 0.0), "center-right"))
     return out
+
+
+def legend_html(mode: str, quantiles: tuple[float, ...]) -> str:
+    """The panel's legend: a CSS gradient bar (viridis stops) labelled with the values at
+    0, 25, 50, 75, 100 % of the colour map (the map follows the values' quantiles between
+    the clip limits)."""
+    stops = "#440154,#472c7a,#3b518b,#2c718e,#21908d,#27ad81,#5cc863,#aadc32,#fde725"
+    label = {"phi": "Phi", "log_speed": "log10 |v|",
+             "robot": "log10 |v| of the robot's own field"}.get(mode, mode)
+    q = list(quantiles) or [0.0, 1.0]
+    ticks = [q[round(i * (len(q) - 1) / 4)] for i in range(5)]
+    spans = "".join(f"<span>{v:.3g}</span>" for v in ticks)
+    return (
+        f'<div style="font-size:0.8em;padding:0 0.5em">Colour: {label}, clipped at the 2nd '
+        f'and 98th percentiles; height: the same, linear'
+        f'<div style="height:10px;border-radius:3px;background:linear-gradient(to right,{stops})">'
+        f'</div><div style="display:flex;justify-content:space-between">{spans}</div>'
+        f'<div>Streamlines: black-red-yellow = slow to fast</div></div>'
+    )

@@ -22,6 +22,12 @@ bytes as the connection reads it) and lets through only messages a real page cou
 
 Messages the gate cannot decode pass on unchanged (viser refuses them itself; the fuzz
 tests cover that), and so do message types it does not know.
+
+The gate is the only check of a control's value: the panel's callbacks take what it lets
+through. A control's type, range and options are its handle's, made from its one
+declaration (:mod:`app.sandbox.controls`; ranges that scale with the scene are written
+onto the handle by :func:`app.sandbox.panel.sync_panel`). Uploads are limited beside it
+(:mod:`app.sandbox.uploads`).
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ from typing import Any
 import msgspec
 import viser
 
+from app.sandbox import viser_compat as compat
+from app.sandbox.messages import ignored
 from qhcore.scene import MAX_MAGNITUDE
 
 __all__ = ["MAX_IMAGE_PX", "InboundGate"]
@@ -82,16 +90,12 @@ class InboundGate:
         """Accept values for these GUI handles; ``refuse(text)`` reports a refusal."""
         with self._lock:
             for h in handles:
-                impl = getattr(h, "_impl", None)
-                if impl is not None and hasattr(impl, "uuid"):
-                    self._controls[str(impl.uuid)] = _Control(h, refuse)
+                self._controls[compat.element_id(h)] = _Control(h, refuse)
 
     def forget(self, handles: Iterable[Any]) -> None:
         with self._lock:
             for h in handles:
-                impl = getattr(h, "_impl", None)
-                if impl is not None:
-                    self._controls.pop(str(impl.uuid), None)
+                self._controls.pop(compat.element_id(h), None)
 
     def __call__(self, raw: Any) -> Any:
         if not isinstance(raw, bytes | bytearray):
@@ -143,7 +147,7 @@ class InboundGate:
                 clamped = round(clamped)
             if clamped != value:
                 updates["value"] = clamped
-                _echo(h, clamped)
+                compat.send_value(h, clamped)  # (see _refuse)
                 return msgspec.msgpack.encode(msg)
             return raw
         if isinstance(h, viser.GuiVector2Handle | viser.GuiVector3Handle):
@@ -166,20 +170,12 @@ class InboundGate:
 
     def _refuse(self, ctl: _Control, label: str, why: str) -> None:
         self._drop("GuiUpdateMessage", f"{label}: {why}")
-        ctl.refuse(f"Ignored {label}: {why}.")
+        ctl.refuse(ignored(label, why))
         if not isinstance(ctl.handle, viser.GuiButtonHandle | viser.GuiUploadButtonHandle):
-            _echo(ctl.handle, ctl.handle.value)
+            # the sender's page shows what was typed (viser echoes nothing back to it, and
+            # its setter skips a value the handle already holds): tell it what holds
+            compat.send_value(ctl.handle, ctl.handle.value)
         return None
-
-
-def _echo(handle: Any, value: object) -> None:
-    """Send a control's value to the pages that show it. The sender's page shows what
-    was typed (viser echoes nothing back to it, and its setter skips a value the handle
-    already holds), so after a clamp or a refusal it is told the value that holds."""
-    from viser._messages import GuiUpdateMessage
-
-    impl = handle._impl
-    impl.gui_api._websock_interface.queue_message(GuiUpdateMessage(impl.uuid, {"value": value}))
 
 
 def _camera(msg: dict[str, Any]) -> str | None:

@@ -28,9 +28,9 @@ any Host header, and answers a client's ``ShareUrlRequest`` by opening its share
   connection.
 
 viser builds its websockets server inside its constructor, with no hook for
-``process_request``; :func:`guarded_websockets` wraps ``websockets.asyncio.server.serve``
-for the duration of that constructor only (under a lock), which is where viser calls it.
-The same hook serves the sandbox's own version of the page (:mod:`app.sandbox.page`).
+``process_request``; :func:`guarded_websockets` puts the policy in front for the duration
+of that constructor only (:func:`app.sandbox.viser_compat.websockets_serve_hook`). The
+same hook serves the sandbox's own version of the page (:mod:`app.sandbox.page`).
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ import viser
 from websockets.asyncio.server import ServerConnection
 from websockets.http11 import Request, Response
 
+from app.sandbox import viser_compat as compat
 from app.sandbox.page import page_handler
 
 __all__ = [
@@ -384,8 +385,8 @@ class AccessPolicy:
                 return refuse(connection, f"too many new connections from {ip} at once "
                               f"(they open at {NEW_CONNECTIONS_PER_S:g} a second); try again")
             connection.protocol.max_message_size = MAX_INCOMING_MESSAGE_BYTES
-            connection.recv = _throttled(  # type: ignore[method-assign]
-                connection, lambda raw: raw if self.gate is None else self.gate(raw))
+            compat.wrap_receive(connection, lambda recv: _throttled(
+                connection, recv, lambda raw: raw if self.gate is None else self.gate(raw)))
             if wait == 0.0:
                 return None if inner is None else inner(connection, request)
 
@@ -414,7 +415,7 @@ EDIT_BURST = 100
 _EDIT_TAG = b"GuiUpdateMessage"
 
 
-def _throttled(connection: ServerConnection,
+def _throttled(connection: ServerConnection, recv: Callable[..., Any],
                gate: Callable[[Any], Any] = lambda raw: raw) -> Callable[..., Any]:
     """A connection's ``recv`` behind token buckets: beyond :data:`MESSAGES_PER_S` (or
     :data:`EDITS_PER_S` panel events) the server waits before reading that connection's
@@ -422,8 +423,7 @@ def _throttled(connection: ServerConnection,
     in order, while every other connection is read as usual (no thread is held). The wait
     ends early when the connection closes (a stopping server aborts them all). Each message
     then passes ``gate``, which returns what to pass on or None to drop it (a dropped one
-    counts against the buckets all the same)."""
-    recv = connection.recv
+    counts against the buckets all the same). ``recv`` is the connection's own."""
     messages = _Bucket(MESSAGES_PER_S, MESSAGE_BURST)
     edits = _Bucket(EDITS_PER_S, EDIT_BURST)
 
@@ -452,33 +452,14 @@ def _throttled(connection: ServerConnection,
     return recv_throttled
 
 
-_SERVE_PATCH = threading.Lock()
-"""Serialises :func:`guarded_websockets`: the patch below is process-wide while it lasts."""
-
-
 @contextmanager
 def guarded_websockets(policy: AccessPolicy) -> Iterator[list[Any]]:
     """While the context lasts, websockets servers are created with ``policy`` in front of
-    their ``process_request`` (viser creates its server inside its constructor). Yields
-    the list of the servers created (``websockets.asyncio.server.serve`` objects)."""
-    import websockets.asyncio.server as wss
-
-    original = wss.serve
-    served: list[Any] = []
-
-    def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        # the policy first, then the sandbox's page (app.sandbox.page), then viser's
-        made = original(*args, process_request=policy.wrap(page_handler(process_request)),
-                        **kwargs)
-        served.append(made)
-        return made
-
-    with _SERVE_PATCH:
-        wss.serve = serve  # type: ignore[misc,assignment]
-        try:
-            yield served
-        finally:
-            wss.serve = original  # type: ignore[misc]
+    their ``process_request`` (then the sandbox's page, then viser's own): create the
+    :class:`viser.ViserServer` inside it. Yields the list of the servers created."""
+    with compat.websockets_serve_hook(
+            lambda process_request: policy.wrap(page_handler(process_request))) as served:
+        yield served
 
 
 _LISTENING_FDS: set[int] = set()
@@ -525,17 +506,11 @@ def disable_share_tunnel(server: viser.ViserServer) -> None:
     """No share tunnel, whatever a client sends: viser's handlers for ShareUrlRequest and
     ShareUrlDisconnect are removed (a request is logged and ignored) and the server's
     ``request_share_url`` refuses."""
-    from viser import _messages
-
-    ws = server._websock_server
-    for message_cls in (_messages.ShareUrlRequest, _messages.ShareUrlDisconnect):
-        if message_cls in ws._incoming_handlers:
-            ws.unregister_handler(message_cls)
 
     def refuse(client_id: int, _message: object) -> None:
         log.warning("qh-sandbox: ignored a share-tunnel request from client %s", client_id)
 
-    ws.register_handler(_messages.ShareUrlRequest, refuse)
+    compat.replace_share_handlers(server, refuse)
 
     def request_share_url(*_args: object, **_kwargs: object) -> None:
         raise RuntimeError("qh-sandbox never opens viser's share tunnel")

@@ -2,7 +2,9 @@
 
 :class:`SimRunner` holds the current frozen :class:`qhcore.sim.SimState` and rebuilds the
 :class:`qhcore.sim.World` whenever the scene changes (a slider or a drag), so the running
-robot reacts from its current state. It also keeps the trail and the plot history.
+robot reacts from its current state. :meth:`SimRunner.advance` steps it as the loop's
+clock and the user's requests say (Play, Step, Reset, the time scale). It also keeps the
+trail and the plot history.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.sandbox.state import SimControl
 from qhcore import sim
 from qhcore.scene import Scene
 
@@ -31,10 +34,16 @@ STUCK_TEXT = {
 }
 TRAIL_MAX = 4000
 HISTORY_MAX = 3000
+STEP_S = 0.5
+"""Simulated seconds one press of Step advances (one fixed step was 3 mm: invisible)."""
+MAX_WALL_S = 0.25
+"""A pass advances at most this much wall time (after a stall, the robot does not jump)."""
+MAX_STEPS = 400
+"""Fixed steps one pass takes at most while playing."""
 
 
 @dataclass(frozen=True)
-class Pose:
+class RobotPose:
     x: float
     y: float
     theta: float
@@ -66,9 +75,14 @@ class SimRunner:
     """The goal's stable point's distance from the goal, for "short_of_goal"."""
     events: int = field(init=False, default=0)
     """Bumped whenever :attr:`shown` becomes a new outcome (the loop pauses on it)."""
+    resets: int = field(init=False, default=0)
+    """Bumped when the user resets the run or a scene is loaded (the robot is rebuilt)."""
+    _stepped_scene: Scene = field(init=False)
+    """The scene the state was last stepped in (an edit changes it mid-run)."""
 
     def __post_init__(self) -> None:
         self.reset(self.scene)
+        self._stepped_scene = self.scene
 
     def reset(self, scene: Scene) -> None:
         self.scene = scene
@@ -90,11 +104,11 @@ class SimRunner:
         return 0.0 if self.state is None else float(self.state.t)
 
     @property
-    def pose(self) -> Pose:
+    def pose(self) -> RobotPose:
         if self.state is None:
-            return Pose(math.nan, math.nan, 0.0)
+            return RobotPose(math.nan, math.nan, 0.0)
         p = self.state.pose[0]
-        return Pose(float(p[0]), float(p[1]), float(p[2]), float(p[3]),
+        return RobotPose(float(p[0]), float(p[1]), float(p[2]), float(p[3]),
                     float(self.state.speed[0]))
 
     @property
@@ -177,6 +191,39 @@ class SimRunner:
         if scene.human is not None and old.human is not None and \
                 scene.human.position != old.human.position:
             self.state = sim.place_human(self.world, self.state, scene.human.position)
+
+    def advance(self, scene: Scene, control: SimControl, wall_s: float) -> tuple[bool, bool]:
+        """Follow the user's requests and the clock: a reset, a live edit of ``scene`` (the
+        running robot keeps its state: sliders act mid-run), Step (a stride of
+        :data:`STEP_S`), and while playing ``wall_s`` of wall time times the time scale.
+        Returns (moved: the robot layer must redraw, pause: a new outcome happened while
+        playing, or the run cannot go on; Play goes on from there)."""
+        moved = False
+        if control.reset_requested:
+            self.reset(scene)
+            self._stepped_scene = scene
+            self.resets += 1
+            moved = True
+        elif scene is not self._stepped_scene:
+            self.update_scene(scene, self._stepped_scene)
+            self._stepped_scene = scene
+            moved = True
+        n = control.step_requests * max(1, round(STEP_S / self.dt))
+        if control.playing and self.can_run:
+            n += max(1, min(MAX_STEPS, round(min(wall_s, MAX_WALL_S) * control.time_scale
+                                             / self.dt)))
+        before = self.events
+        for _ in range(n):
+            if not self.can_run:
+                break
+            self.step()
+            moved = True
+            if self.events != before:
+                break
+        # pause on each new outcome (the physics goes on: a stuck robot leaves its saddle
+        # when k_t is raised, and the banner then says what is next)
+        pause = control.playing and (not self.can_run or self.events != before)
+        return moved, pause
 
     def step(self) -> None:
         """Advance one fixed step with the current world."""

@@ -1,9 +1,13 @@
 """One sandbox's state: the current frozen scene, view settings, pending intents and the lock.
 
-GUI and drag callbacks run on viser's thread pool; they only call the methods here, which
-record intent under the lock, mark layers dirty and wake the loop. The loop takes a
-consistent snapshot with :meth:`SandboxState.take` and does all computing and drawing.
-Latest wins: a drag that arrives before the loop picked up the previous one replaces it.
+Callbacks only call the methods here, which record intent under the lock, mark layers
+dirty and wake the loop; they run on several threads at once. In viser 1.1 the panel's
+callbacks (plain ``def``: clicks, slider moves, uploads, clicks on objects) run on viser's
+thread pool, the gizmos' drag callbacks (``async def``) on viser's event loop, one after
+the other, and the inbound gate on the event loop too (see :mod:`app.sandbox.viser_compat`).
+The loop takes a consistent snapshot with :meth:`SandboxState.take` and does all computing
+and drawing. Latest wins: a drag that arrives before the loop picked up the previous one
+replaces it.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
+from app.sandbox import edits, messages
+from app.sandbox.selection import Target, default_target
 from qhcore.scene import (
     CameraPose,
     LessonStep,
@@ -28,8 +34,6 @@ Layer = Literal["field", "objects", "gizmos", "gui", "robot", "inspect", "camera
                 "probe"]
 ALL_LAYERS: frozenset[Layer] = frozenset(
     ("field", "objects", "gizmos", "gui", "robot", "inspect", "camera", "labels", "probe"))
-DragTarget = str
-""""goal", "human", "robot" or "obstacle:<index>"."""
 CameraRequest = Literal["overview", "top"] | CameraPose | None
 """A one-shot camera move the loop carries out."""
 
@@ -56,6 +60,12 @@ class ViewParams:
     """Trace k_t: the critical points' paths over the k_t slider's range."""
 
 
+def shown_surface(view: ViewParams, scene: Scene) -> str:
+    """The surface a view shows: its choice, but log speed for the robot's view of a
+    scene without a robot."""
+    return "log_speed" if view.surface == "robot" and scene.robot is None else view.surface
+
+
 @dataclass
 class SimControl:
     """What the user asked of the simulation; the loop owns the simulation state itself."""
@@ -79,8 +89,8 @@ class Snapshot:
     scene_version: int
     sim: SimControl
     scene_key: str = ""
-    target: str | None = None
-    """The selected object ("obstacle:<i>", "goal", "human", "robot"): its gizmo is shown."""
+    target: Target | None = None
+    """The selected object: its gizmo is shown."""
     camera_request: CameraRequest = None
     inspect_kind: str | None = None
     """Inspect the first critical point of this kind once the field is drawn (a lesson)."""
@@ -105,7 +115,7 @@ class Drawn:
     lesson: tuple[LessonStep, ...]
     lesson_step: int
     selected: int | None
-    target: str | None
+    target: Target | None
 
 
 @dataclass
@@ -117,8 +127,8 @@ class SandboxState:
     view: ViewParams = field(default_factory=ViewParams)
     selected: int | None = None
     """Index of the obstacle the editor shows."""
-    target: str | None = None
-    """The selected object, whose gizmo is shown: "obstacle:<i>", "goal", "human", "robot"."""
+    target: Target | None = None
+    """The selected object, whose gizmo is shown."""
     inspect_index: int | None = None
     """Critical point being inspected (index in the last computed list)."""
     inspect_kind: str | None = None
@@ -142,7 +152,7 @@ class SandboxState:
     drawn: Drawn | None = None
     """The scene the view shows (None until the loop has drawn one)."""
     _dirty: set[Layer] = field(default_factory=lambda: set(ALL_LAYERS))
-    _moves: dict[str, Callable[[Scene], Scene]] = field(default_factory=dict)
+    _moves: dict[Target, edits.Edit] = field(default_factory=dict)
     """Each dragged target's latest move, applied when the loop takes its snapshot."""
     _on_stale: Callable[[], None] | None = None
     """Abandons the field compute in flight (see :meth:`watch_compute`)."""
@@ -154,7 +164,7 @@ class SandboxState:
     def __post_init__(self) -> None:
         self._wake = threading.Condition(self._lock)
         if self.target is None:
-            self.target = _default_target(self.scene, self.selected)
+            self.target = default_target(self.scene, self.selected)
         if not self.lesson and self.scene.lesson:
             self.lesson = self.scene.lesson
 
@@ -171,7 +181,7 @@ class SandboxState:
         timer.daemon = True
         timer.start()
 
-    def edit_scene(self, edit: Callable[[Scene], Scene], *layers: Layer) -> bool:
+    def edit_scene(self, edit: edits.Edit, *layers: Layer) -> bool:
         """Apply an edit to the scene; a :class:`SceneError` becomes the GUI message.
 
         Returns True when the edit was applied. The scene stays as it was on error.
@@ -179,7 +189,7 @@ class SandboxState:
         with self._wake:
             return self._edit_locked(edit, layers)
 
-    def drag_edit(self, target: DragTarget, edit: Callable[[Scene], Scene]) -> None:
+    def drag_edit(self, target: Target, edit: edits.Edit) -> None:
         """A drag's latest position of ``target`` (latest wins). It is applied (validated)
         once, when the loop takes its next snapshot, not once per update: the client sends
         up to 20 a second and the loop draws fewer when many tabs share the workers."""
@@ -200,18 +210,17 @@ class SandboxState:
         """Remove the selected obstacle and select its successor (or the new last one)."""
         with self._wake:
             i = self._selected_locked()
-            if i is None or not self._edit_locked(lambda s: s.with_updates(
-                    obstacles=[o for j, o in enumerate(s.obstacles) if j != i]), ("gizmos",)):
+            if i is None or not self._edit_locked(edits.remove_obstacle(i), ("gizmos",)):
                 return False
             n = len(self.scene.obstacles)
             self.selected = min(i, n - 1) if n else None
-            self.target = _default_target(self.scene, self.selected)
+            self.target = default_target(self.scene, self.selected)
             return True
 
     def _selected_locked(self) -> int | None:
         i = self.selected
         if i is None or not 0 <= i < len(self.scene.obstacles):
-            self._message_locked("Select an obstacle first.")
+            self._message_locked(messages.SELECT_AN_OBSTACLE)
             return None
         return i
 
@@ -221,12 +230,12 @@ class SandboxState:
         self._dirty.add("gui")
         self._wake.notify()
 
-    def _edit_locked(self, edit: Callable[[Scene], Scene], layers: tuple[Layer, ...],
+    def _edit_locked(self, edit: edits.Edit, layers: tuple[Layer, ...],
                      gui: bool = True) -> bool:
         try:
             new = edit(self.scene)
-        except (SceneError, ValueError) as err:
-            self._message_locked(str(err).splitlines()[0] if str(err) else type(err).__name__)
+        except (SceneError, ValueError) as err:  # (KeyPathError is a ValueError)
+            self._message_locked(messages.refusal(err))
             self._dirty.update(("objects", "gizmos"))  # a refused drag: snap the gizmo back
             return False
         self.scene = new
@@ -263,7 +272,7 @@ class SandboxState:
         self.initial_scene = scene
         self._new_version_locked()
         self.selected = 0 if scene.obstacles else None
-        self.target = _default_target(scene, self.selected)
+        self.target = default_target(scene, self.selected)
         self.inspect_index = None
         self.inspect_kind = None
         self.probe = None
@@ -288,18 +297,18 @@ class SandboxState:
         """Select obstacle ``index`` (its editor and its gizmo)."""
         with self._wake:
             self.selected = index
-            self.target = None if index is None else f"obstacle:{index}"
+            self.target = None if index is None else Target.obstacle(index)
             self._dirty.update(("gui", "objects", "gizmos"))
             self._wake.notify()
 
-    def select_target(self, target: str | None) -> None:
-        """Select an object by target name (a click in the view, the list, a drag)."""
+    def select_target(self, target: Target | None) -> None:
+        """Select an object (a click in the view, the *Selected* list)."""
         with self._wake:
             if target == self.target:
                 return
             self.target = target
-            if target is not None and target.startswith("obstacle:"):
-                self.selected = int(target.split(":")[1])
+            if target is not None and target.index is not None:
+                self.selected = target.index
             self._dirty.update(("gui", "objects", "gizmos"))
             self._wake.notify()
 
@@ -324,13 +333,13 @@ class SandboxState:
             self._dirty.add("probe")
             self._wake.notify()
 
-    def set_dragging(self, dragging: bool, target: str | None = None) -> None:
+    def set_dragging(self, dragging: bool, target: Target | None = None) -> None:
         with self._wake:
             self.dragging = dragging
             if dragging and target is not None and target != self.target:
                 self.target = target  # dragging selects
-                if target.startswith("obstacle:"):
-                    self.selected = int(target.split(":")[1])
+                if target.index is not None:
+                    self.selected = target.index
                 self._dirty.update(("gui", "objects"))
             if not dragging:
                 # a full-resolution redraw, gizmo heights and the panel once the mouse is
@@ -380,16 +389,14 @@ class SandboxState:
                 scene = load_scene(path, f"static_scenes/{path.name}") \
                     if path is not None else None
             except SceneError as err:
-                self._message_locked(f"Lesson step {index + 1}: {err}")
+                self._message_locked(messages.lesson_step(index, str(err)))
             if path is None:
-                self._message_locked(f"Lesson step {index + 1}: no shipped scene is called "
-                                     f"{step.scene!r}.")
+                self._message_locked(messages.lesson_step(
+                    index, f"no shipped scene is called {step.scene!r}."))
             if scene is not None:
                 self._load_locked(scene, step.scene)
         if step.k_t is not None:
-            k_t = float(step.k_t)
-            self._edit_locked(lambda s: s.with_updates(
-                field=s.field.model_copy(update={"k_t": k_t})), ())
+            self._edit_locked(edits.set_key("field.k_t", float(step.k_t)), ())
         changes: dict[str, object] = {}
         if step.surface is not None:
             changes["surface"] = step.surface
@@ -474,6 +481,7 @@ class SandboxState:
             self._message_locked(why)
             self._dirty.update(ALL_LAYERS)
             return True
+
     def settle(self, quiet_s: float, max_s: float) -> None:
         """Wait until the scene has not changed for ``quiet_s`` seconds, ``max_s`` at most
         (or the sandbox closes)."""
@@ -533,12 +541,3 @@ class SandboxState:
         with self._lock:
             return bool(self._dirty) or bool(self._moves)
 
-
-def _default_target(scene: Scene, selected: int | None) -> str | None:
-    """The object selected when a scene opens: the selected obstacle, else the goal."""
-    if selected is not None and 0 <= selected < len(scene.obstacles):
-        return f"obstacle:{selected}"
-    for name in ("goal", "human", "robot"):
-        if getattr(scene, name) is not None:
-            return name
-    return None

@@ -29,8 +29,8 @@ from qhcore.field import (
     inside_obstacles,
     sample_grid,
 )
+from qhcore.types import Bounds
 
-Bounds = tuple[tuple[float, float], tuple[float, float]]
 SurfaceMode = Literal["phi", "log_speed"]
 
 # viridis at 9 stops (matplotlib's data); linear interpolation between them is close enough

@@ -22,6 +22,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from qhcore.types import Bounds
+
 __all__ = ["Tracers"]
 
 Field = Callable[[NDArray[np.float64]], NDArray[np.floating]]
@@ -40,11 +42,11 @@ class Tracers:
 
     xy: NDArray[np.float64]
     age: NDArray[np.float64]
-    bounds: tuple[tuple[float, float], tuple[float, float]]
+    bounds: Bounds
     rng: np.random.Generator
 
     @classmethod
-    def spawn(cls, bounds: tuple[tuple[float, float], tuple[float, float]],
+    def spawn(cls, bounds: Bounds,
               n: int = N_TRACERS, seed: int = 0) -> Tracers:
         rng = np.random.default_rng(seed)
         (x0, y0), (x1, y1) = bounds
