@@ -8,7 +8,7 @@ of worker processes for the field layers.
 
 Safe by default (:mod:`app.sandbox.security`): it binds 127.0.0.1 unless told otherwise,
 refuses pages and websockets from other origins and Host names that are not this server,
-never opens viser's share tunnel, caps uploads (:data:`app.sandbox.gui.MAX_UPLOAD_BYTES`),
+never opens viser's share tunnel, caps uploads (:data:`app.sandbox.uploads.MAX_UPLOAD_BYTES`),
 messages per tab and tabs per client address.
 """
 
@@ -24,12 +24,15 @@ from types import FrameType
 
 import viser
 
+from app.sandbox import viser_compat as compat
 from app.sandbox.allocator import keep_freed_memory
 from app.sandbox.camera import fly, overview_pose
 from app.sandbox.compute import ComputePool
-from app.sandbox.gui import GuiHandles, build_gui, connect, gui_inputs, limit_uploads
 from app.sandbox.inbound import InboundGate
-from app.sandbox.loop import DrawTarget, SandboxLoop
+from app.sandbox.layers.context import DrawTarget
+from app.sandbox.loop import SandboxLoop
+from app.sandbox.panel import GuiHandles, build_panel, inputs, wire
+from app.sandbox.scene_menu import SceneMenu
 from app.sandbox.security import (
     MAX_CONNECTIONS_PER_ADDRESS,
     AccessPolicy,
@@ -39,6 +42,7 @@ from app.sandbox.security import (
     keep_listening_private,
 )
 from app.sandbox.state import SandboxState
+from app.sandbox.uploads import limit_uploads
 from qhcore.scene import Scene, SceneError, resolve_scene
 
 STOP_TIMEOUT_S = 2.0
@@ -155,10 +159,10 @@ class SandboxServer:
               clients: object, flush: object, tab: int) -> Sandbox:
         state = SandboxState(scene=self.scene, initial_scene=self.scene, scene_key=self.scene_key,
                              selected=0 if self.scene.obstacles else None)
-        handles = build_gui(gui_api, self.scene, self.scene_key)
-        connect(handles, state)
-
-        self.gate.register(gui_inputs(handles), state.set_message)
+        menu = SceneMenu.for_start(self.scene_key, self.scene)
+        handles = build_panel(gui_api, menu)
+        wire(handles, state, menu)
+        self.gate.register(inputs(handles), state.set_message)
         limit_uploads(gui_api, handles.upload, state)
         target = DrawTarget(scene=scene_api, gui=gui_api, atomic=atomic,  # type: ignore[arg-type]
                             clients=clients, flush=flush)  # type: ignore[arg-type]
@@ -212,7 +216,7 @@ class SandboxServer:
     def _end_tab(self, client_id: int, sb: Sandbox | None) -> None:
         """A tab is gone: its sandbox (if it had one yet) ends, its compute turn too."""
         if sb is not None:
-            self.gate.forget(gui_inputs(sb.gui))
+            self.gate.forget(inputs(sb.gui))
             sb.close()
         self.pool.forget(client_id)
 
@@ -241,24 +245,7 @@ class SandboxServer:
         """Abort every client's connection at once. viser's own stop closes them politely
         and waits up to 6 s for a tab that is not reading (its send buffer full); a
         stopping server owes a tab no goodbye (the page reconnects when it comes back)."""
-        ws = self.server._websock_server
-        loop = ws._background_event_loop
-        if loop is None or loop.is_closed():
-            return
-        done = threading.Event()
-
-        def abort_all() -> None:
-            for conn in list(ws._live_connections.values()):
-                transport = getattr(conn, "transport", None)
-                if transport is not None:
-                    transport.abort()
-            done.set()
-
-        try:
-            loop.call_soon_threadsafe(abort_all)
-        except RuntimeError:  # the loop has just stopped
-            return
-        done.wait(0.5)
+        compat.abort_connections(self.server, 0.5)
 
 
 def serve(scene: str = "fig4_holonomic_go_round", host: str = "127.0.0.1", port: int = 8080,
