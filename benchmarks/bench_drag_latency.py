@@ -28,6 +28,7 @@ import zstandard
 from websockets.sync.client import connect
 
 from app.sandbox.allocator import keep_freed_memory
+from app.sandbox.selection import Target
 from app.sandbox.server import SandboxServer
 
 OBSTACLE = "/drag/obstacle_1"
@@ -75,7 +76,7 @@ def run(updates: int, interval: float, drag_start: bool = True) -> dict[str, Any
                     owner = m.get("owner", "")
             if not selected and surface_seen and srv.sandboxes:
                 # only the selected object has a gizmo: select obstacle 1
-                next(iter(srv.sandboxes.values())).state.select_target("obstacle:1")
+                next(iter(srv.sandboxes.values())).state.select_target(Target.obstacle(1))
                 selected = True
         if owner is None:
             raise SystemExit("no gizmo for obstacle 1 arrived")
@@ -92,7 +93,7 @@ def run(updates: int, interval: float, drag_start: bool = True) -> dict[str, Any
         base = scene.obstacles[1].position
         for i in range(updates):
             x = base[0] + 0.05 + 0.2 * (i % 10) / 10  # a sweep to the right and back
-            z = float(sb.loop.gizmos.handles["obstacle:1"].position[2])
+            z = float(sb.loop.layers.gizmos.handles[Target.obstacle(1)].position[2])
             t_send = time.perf_counter()
             _send(ws, "TransformControlsUpdateMessage", name=OBSTACLE,
                   wxyz=(1.0, 0.0, 0.0, 0.0), position=(x, base[1], z), owner=owner)

@@ -27,8 +27,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from app.sandbox.compute import FieldRequest, compute_frame
-from app.sandbox.gui import load_upload
 from app.sandbox.server import SandboxServer
+from app.sandbox.uploads import load_upload
 from app.sandbox.wire import WireClient, has_surface
 from qhcore import sim
 from qhcore.scene import Scene, SceneError, list_static_scenes

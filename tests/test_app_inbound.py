@@ -142,7 +142,7 @@ def test_shared_mode_broadcasts_only_validated_values(shared: SandboxServer) -> 
         assert k_t_updates and all(v == 5.0 for v in k_t_updates), k_t_updates
         assert sb.state.scene.obstacles == before.obstacles
         wait_for(lambda: sb.state.scene.field.k_t == 5.0, what="k_t clamped to 5")
-        handle = next(h for h in sb.loop.gizmos.handles.values())
+        handle = next(h for h in sb.loop.layers.gizmos.handles.values())
         assert all(math.isfinite(x) for x in handle.position)
     finally:
         a.close()

@@ -1,4 +1,4 @@
-"""Label layout (app.sandbox.labels) and the axes' labels it keeps clear of (guides)."""
+"""Label layout (app.sandbox.label_layout) and the axes' labels it keeps clear of (guides)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.sandbox.guides import axis_labels, nice_ticks
-from app.sandbox.labels import ANCHORS, CameraView, declutter, font_scale, label_box
+from app.sandbox.label_layout import ANCHORS, CameraView, declutter, font_scale, label_box
 from qhcore.scene import resolve_scene
 from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
 
@@ -79,12 +79,12 @@ def test_labels_are_at_least_14_px_on_a_1080_projector() -> None:
 def test_coordinates_in_labels_and_lists_resolve_a_1_mm_scene() -> None:
     """A 1 mm scene's saddle was labelled "(-0.00000, -0.00000)" and every entry of the
     Selected list read "(0.00, 0.00)"."""
-    from app.sandbox.analysis import CriticalPoint
-    from app.sandbox.draw import critical_markdown, label_texts
-    from app.sandbox.gui import target_entries
+    from app.sandbox.analysis import CriticalMarker
+    from app.sandbox.controls import target_entries
+    from app.sandbox.markers import critical_markdown, label_texts
 
-    pts = [CriticalPoint((1.2e-4, -3e-4), "saddle", ()),
-           CriticalPoint((1.3e-4, -3e-4), "stable node", ())]
+    pts = [CriticalMarker((1.2e-4, -3e-4), "saddle", ()),
+           CriticalMarker((1.3e-4, -3e-4), "stable node", ())]
     assert label_texts(pts, 1e-3) == ["0: saddle (0.00012000, -0.00030000)",
                                       "1: stable node (0.00013000, -0.00030000)"]
     assert "| 0.000120000 |" in critical_markdown(pts, extent=1e-3)

@@ -18,9 +18,10 @@ from typing import Any
 import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
-from app.sandbox.gui import MAX_UPLOAD_BYTES, UPLOAD_PART_BYTES
+from app.sandbox import viser_compat as compat
 from app.sandbox.security import MAX_INCOMING_MESSAGE_BYTES, AccessPolicy, parse_allowed
 from app.sandbox.server import SandboxServer, ServeError
+from app.sandbox.uploads import MAX_UPLOAD_BYTES, UPLOAD_PART_BYTES
 from app.sandbox.wire import WireClient, has_surface
 from qhcore.scene import shipped_dir
 from tests.waiting import wait_for
@@ -285,7 +286,7 @@ def test_a_50_mb_upload_is_refused_unread(server: SandboxServer) -> None:
         assert "huge.toml" in sb.state.message and "1.0 MB limit" in sb.state.message
         client = next(cl for cid, cl in server.server.get_clients().items()
                       if server.sandboxes.get(cid) is sb)
-        assert client.gui._current_file_upload_states == {}  # nothing buffered
+        assert compat.unfinished_uploads(client.gui) == {}  # nothing buffered
         assert _peak_rss_bytes() - peak < 30 << 20  # the 50 MB never sat in memory
         assert sb.state.scene.name == scene.name
     finally:
@@ -400,7 +401,7 @@ def _held(server: SandboxServer, sb: Any) -> dict[str, int]:
     """The unfinished uploads viser buffers for a sandbox's tab: bytes by transfer."""
     client = next(cl for cid, cl in server.server.get_clients().items()
                   if server.sandboxes.get(cid) is sb)
-    states = client.gui._current_file_upload_states
+    states = compat.unfinished_uploads(client.gui)
     return {k: sum(len(p) for p in s["parts"].values()) for k, s in list(states.items())}
 
 
@@ -416,7 +417,7 @@ def test_a_tab_holds_one_unfinished_upload_of_at_most_its_size(
         server: SandboxServer, monkeypatch: pytest.MonkeyPatch) -> None:
     """A tab that starts uploads and never finishes them (it once held 367 MiB): a new one
     replaces the last, parts beyond the size announced drop it, and it expires."""
-    import app.sandbox.gui as gui_module
+    import app.sandbox.uploads as uploads_module
 
     c = WireClient(server.url)
     try:
@@ -431,7 +432,7 @@ def test_a_tab_holds_one_unfinished_upload_of_at_most_its_size(
             time.sleep(0.02)
         assert "liar.toml: more bytes than it announced" in sb.state.message
         assert _held(server, sb) == {}  # dropped (and the last one replaced)
-        monkeypatch.setattr(gui_module, "UPLOAD_TIMEOUT_S", 0.2)
+        monkeypatch.setattr(uploads_module, "UPLOAD_TIMEOUT_S", 0.2)
         _partial_upload(c, MAX_UPLOAD_BYTES, 1000, "slow.toml")
         t0 = time.monotonic()
         while "not finished" not in sb.state.message and time.monotonic() - t0 < 30:

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from app.sandbox.camera import interest_box, overview_pose, top_pose, view_range
-from app.sandbox.gui import _set_field, _set_section
-from app.sandbox.interaction import move_target, target_position, targets
+from app.sandbox.edits import move, set_key
+from app.sandbox.selection import Target, target_position, targets
 from app.sandbox.state import SandboxState
 from qhcore.scene import list_static_scenes, load_scene, resolve_scene
 from tests.limit_corners import CORNERS, corner_bounds, corner_id, corner_scene
@@ -28,7 +28,7 @@ def test_latest_wins() -> None:
     st = _state()
     st.take()
     for x in (0.2, 0.3, 0.4, 0.5):
-        st.edit_scene(lambda s, x=x: move_target(s, "obstacle:1", (x, 0.0)))
+        st.edit_scene(move(Target.obstacle(1), (x, 0.0)))
     snap = st.take()
     assert "field" in snap.dirty
     assert snap.scene.obstacles[1].position == (0.5, 0.0)
@@ -43,11 +43,11 @@ def test_an_edit_abandons_the_compute_in_flight_a_drag_does_not() -> None:
     snap = st.take()
     fired: list[str] = []
     st.watch_compute(snap.scene_version, lambda: fired.append("stale"))
-    st.drag_edit("obstacle:1", lambda s: move_target(s, "obstacle:1", (0.3, 0.0)))
+    st.drag_edit(Target.obstacle(1), move(Target.obstacle(1), (0.3, 0.0)))
     st.set_view(height_scale=2.0)  # a view change is not an edit of the scene
     assert fired == []
-    st.edit_scene(_set_field("k_t", 0.7))
-    st.edit_scene(_set_field("k_t", 0.8))
+    st.edit_scene(set_key("field.k_t", 0.7))
+    st.edit_scene(set_key("field.k_t", 0.8))
     assert fired == ["stale"]
     st.unwatch_compute()
     st.watch_compute(snap.scene_version, lambda: fired.append("late"))  # already stale
@@ -62,13 +62,13 @@ def test_bad_edit_keeps_scene_and_says_why() -> None:
     st = _state()
     before = st.scene
     # the goal inside an obstacle, a band the wrong way round, a non-number
-    assert not st.edit_scene(lambda s: move_target(s, "obstacle:0", s.goal.position))
+    assert not st.edit_scene(move(Target.obstacle(0), st.scene.goal.position))
     assert st.scene is before and "goal.position" in st.message
-    assert not st.edit_scene(_set_section("human", "speed", 1.0))
+    assert not st.edit_scene(set_key("human.speed", 1.0))
     assert "no human" in st.message
-    assert not st.edit_scene(_set_field("k_t", float("nan")))
+    assert not st.edit_scene(set_key("field.k_t", float("nan")))
     assert st.scene is before
-    assert st.edit_scene(_set_field("k_t", 2.0))
+    assert st.edit_scene(set_key("field.k_t", 2.0))
     assert st.scene.field.k_t == 2.0 and st.message == ""
 
 
@@ -160,10 +160,10 @@ def test_top_view_looks_down_with_y_up_the_screen() -> None:
 def test_targets_cover_every_draggable() -> None:
     s = resolve_scene("fig6_car_follows_human")
     names = targets(s)
-    assert "human" in names and "robot" in names
-    assert sum(n.startswith("obstacle:") for n in names) == len(s.obstacles)
-    moved = move_target(s, "human", (1.0, 2.0))
-    assert target_position(moved, "human") == (1.0, 2.0)
+    assert Target("human") in names and Target("robot") in names
+    assert sum(n.kind == "obstacle" for n in names) == len(s.obstacles)
+    moved = move(Target("human"), (1.0, 2.0))(s)
+    assert target_position(moved, Target("human")) == (1.0, 2.0)
 
 
 def test_sim_controls() -> None:
@@ -221,13 +221,14 @@ def test_car_stands_on_the_surface_not_in_it() -> None:
         sb = srv.shared_sandbox
         assert sb is not None
         t0 = time.monotonic()
-        while (sb.loop.robot_nodes.frame is None or sb.state.has_dirty()) and \
+        while (sb.loop.layers.robot.nodes.frame is None or sb.state.has_dirty()) and \
                 time.monotonic() - t0 < 30:
             time.sleep(0.05)
         time.sleep(0.2)
         loop = sb.loop
-        assert loop.robot_nodes.frame is not None
-        assert loop.robot_nodes.front_left is not None  # a car: four wheels, front ones steer
+        assert loop.layers.robot.nodes.frame is not None
+        # a car: four wheels, the front ones steer
+        assert loop.layers.robot.nodes.front_left is not None
         robot = sb.state.scene.robot
         assert robot is not None and robot.wheelbase is not None and robot.track is not None
         pose = loop.runner.pose
@@ -238,7 +239,7 @@ def test_car_stands_on_the_surface_not_in_it() -> None:
         assert loop.result is not None
         ground = loop.result.height.z_at(wheels)
         assert np.ptp(ground) > 0.05, "the start is on a slope (else this tests nothing)"
-        z = float(loop.robot_nodes.frame.position[2])
+        z = float(loop.layers.robot.nodes.frame.position[2])
         assert z >= float(ground.max()) - 1e-3, (z, ground)
     finally:
         srv.stop()
@@ -288,7 +289,8 @@ def test_a_scene_that_fails_to_draw_is_taken_back(monkeypatch: pytest.MonkeyPatc
         sb = srv.shared_sandbox
         assert sb is not None
         st, gui, loop = sb.state, sb.loop.gui, sb.loop
-        assert wait_for(lambda: loop.stats.updates > 0 and not st.has_dirty())
+        # (the first pass drawn to its end: it sets `updated` last)
+        assert wait_for(lambda: loop.updated.is_set() and not st.has_dirty())
         good, key = st.scene, st.scene_key
         bad = resolve_scene("rankine_oval").with_updates(name="cannot draw: an oval")
         loop.updated.clear()

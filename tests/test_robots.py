@@ -213,7 +213,7 @@ def test_reversing_towards_a_point_behind_is_stable() -> None:
 # --- the car's footprint: body and wheels as rectangles, exact distances --------------------
 
 def test_default_footprint_is_the_drawn_car() -> None:
-    """Defaults = app/sandbox/draw.py's car: body 1.3 l x 0.8 d centred 0.5 l behind the
+    """Defaults = app/sandbox/layers/robot.py's car: body 1.3 l x 0.8 d centred 0.5 l behind the
     front-wheel centre; wheels 2 r x 0.4 r at (0, +-d/2) and (-l, +-d/2); front ones steered."""
     p = _car()  # l = 5, d = 2, r = 0.4
     phi = 0.3

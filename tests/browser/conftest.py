@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.sandbox.selection import Target
 from tests.browser.helpers import pick_option
 from tests.waiting import wait_for
 
@@ -170,13 +171,13 @@ def grab_obstacle_gizmo(server: Any, page: Any, sb: Any, index: int = 1
              what="the camera")
     settle(page)
     box = page.locator("canvas[data-engine]").bounding_box()
-    node = sb.loop.object_nodes.handles[f"/objects/obstacle_{index}"]
+    node = sb.loop.layers.objects.nodes.handles[f"/objects/obstacle_{index}"]
     page.mouse.click(*project(cam, tuple(node.position), box))
-    wait_for(lambda: sb.state.target == f"obstacle:{index}"
-             and f"obstacle:{index}" in sb.loop.gizmos.handles,
+    wait_for(lambda: sb.state.target == Target.obstacle(index)
+             and Target.obstacle(index) in sb.loop.layers.gizmos.handles,
              what=f"obstacle {index} selected")
     settle(page)
-    start = np.asarray(sb.loop.gizmos.handles[f"obstacle:{index}"].position, dtype=float)
+    start = np.asarray(sb.loop.layers.gizmos.handles[Target.obstacle(index)].position, dtype=float)
     scale = 0.12 * sb.state.scene.extent  # the gizmo's size
     return project(cam, tuple(start + np.array([0.0, 0.6 * scale, 0.0])), box)
 

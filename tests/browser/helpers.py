@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from app.sandbox import viser_compat as compat
+
 
 def pick_option(page: Any, handle: Any, option: str, tries: int = 3) -> None:
     """Pick ``option`` of a viser dropdown with the mouse: open the list, wait until the
@@ -16,7 +18,7 @@ def pick_option(page: Any, handle: Any, option: str, tries: int = 3) -> None:
 
     item = page.get_by_role("option", name=option, exact=True)
     for attempt in range(tries):
-        page.locator(f'[id="{handle._impl.uuid}"]').click(force=True)
+        page.locator(f'[id="{compat.element_id(handle)}"]').click(force=True)
         try:
             item.wait_for(state="visible", timeout=30000)
             item.click(force=True, timeout=30000)

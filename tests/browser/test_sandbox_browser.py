@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.sandbox import viser_compat as compat
+from app.sandbox.selection import Target
 from tests.browser.helpers import pick_option
 
 pytestmark = pytest.mark.browser
@@ -30,7 +32,7 @@ def tab(context: Any, make_server: Any, ui: Any) -> tuple[Any, Any, Any]:
 
 def slider_click(page: Any, handle: Any, fraction: float) -> None:
     """Click a viser slider's track at ``fraction`` of its width (a real mouse click)."""
-    loc = page.locator(f'[id="{handle._impl.uuid}"]')
+    loc = page.locator(f'[id="{compat.element_id(handle)}"]')
     loc.scroll_into_view_if_needed()
     box = loc.bounding_box()
     page.mouse.click(box["x"] + fraction * box["width"], box["y"] + box["height"] / 2)
@@ -52,7 +54,7 @@ def test_surface_drawn_on_canvas(tab: Any, ui: Any) -> None:
     _, page, sb = tab
     with_surface = ui.canvas_pixels(page)
     # hide the field layers server-side: what is left is the background and small objects
-    nodes = sb.loop.field_nodes
+    nodes = sb.loop.layers.field.nodes
     assert nodes.surface is not None
     nodes.surface.visible = False
     if nodes.streamlines is not None:
@@ -90,7 +92,7 @@ def test_kt_slider_changes_field(tab: Any, ui: Any) -> None:
 
 def number_box(page: Any, handle: Any) -> Any:
     """The number box a viser slider or number input shows (where a user types)."""
-    el = page.locator(f'[id="{handle._impl.uuid}"]')
+    el = page.locator(f'[id="{compat.element_id(handle)}"]')
     if el.evaluate("e => e.tagName") == "INPUT":
         return el
     return el.locator("xpath=..").locator("input.mantine-NumberInput-input")
@@ -129,7 +131,7 @@ def test_typed_values_are_clamped_to_the_control(tab: Any, ui: Any) -> None:
 
 def _node_names(sb: Any) -> set[str]:
     """Scene nodes the sandbox's client currently has (viser drops removed ones)."""
-    return set(sb.loop.target.scene._handle_from_node_name)
+    return compat.node_names(sb.loop.target.scene)
 
 
 def title(stem: str) -> str:
@@ -169,7 +171,7 @@ def test_drag_moves_obstacle_and_field(tab: Any, ui: Any) -> None:
     """A real mouse drag on obstacle 1's transform gizmo (its y arrow) in the page."""
     srv, page, sb = tab
     grab = ui.grab_obstacle_gizmo(srv, page, sb, 1)
-    assert list(sb.loop.gizmos.handles) == ["obstacle:1"]
+    assert list(sb.loop.layers.gizmos.handles) == [Target.obstacle(1)]
     before_xy = sb.state.scene.obstacles[1].position
     before_sig, before_px = _signature(sb), ui.canvas_pixels(page)
     updates = sb.loop.stats.updates
@@ -222,7 +224,7 @@ def test_good_upload_then_back_to_the_static_scene(tab: Any, ui: Any, tmp_path: 
     page.locator('input[type="file"]').first.set_input_files(str(good))
     ui.wait_for(lambda: sb.state.scene.name != default.name, what="the uploaded scene")
     page.get_by_text("Loaded my_oval.toml").first.wait_for(timeout=60000)
-    select = page.locator(f'[id="{sb.gui.scene_select._impl.uuid}"]')
+    select = page.locator(f'[id="{compat.element_id(sb.gui.scene_select)}"]')
     ui.wait_for(lambda: select.input_value() == "upload: my_oval.toml",
                 what="the dropdown to name the upload")
     choose(page, sb.gui.scene_select, title("fig4_holonomic_go_round"))
@@ -241,7 +243,7 @@ def test_obstacle_editor_and_download(tab: Any, ui: Any) -> None:
     page.get_by_role("tab", name="Objects").click(force=True)
     page.get_by_role("button", name="Add obstacle").click(force=True)
     ui.wait_for(lambda: len(sb.state.scene.obstacles) == n + 1, what="the new obstacle")
-    ui.wait_for(lambda: f"obstacle:{n}" in sb.loop.gizmos.handles, what="its gizmo")
+    ui.wait_for(lambda: Target.obstacle(n) in sb.loop.layers.gizmos.handles, what="its gizmo")
     page.get_by_role("button", name="Remove selected").click(force=True)
     ui.wait_for(lambda: len(sb.state.scene.obstacles) == n, what="the removal")
     page.get_by_role("tab", name="Scene").click(force=True)
@@ -307,7 +309,7 @@ def test_shared_mode_is_one_scene(small_context: Any, make_server: Any, ui: Any)
     ui.wait_for(lambda: sb1.state.scene.field.k_t != k_t0, what="k_t to change")
     k_t1 = sb1.state.scene.field.k_t
     # tab 2 shows the new value in its own page
-    thumb = page2.locator(f'[id="{sb1.gui.k_t._impl.uuid}"] [role="slider"]')
+    thumb = page2.locator(f'[id="{compat.element_id(sb1.gui.k_t)}"] [role="slider"]')
     ui.wait_for(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - k_t1) < 1e-6,
                 what="tab 2's slider to follow")
     page1.close()

@@ -31,6 +31,8 @@ import pytest
 import viser
 from playwright.sync_api import Error as PlaywrightError
 
+from app.sandbox import viser_compat as compat
+
 pytestmark = pytest.mark.browser
 
 REBIND_HOST = "rebind.test"
@@ -402,26 +404,23 @@ def test_50_mb_upload_is_refused_unbuffered(tab: Any, ui: Any, tmp_path: Path) -
     """Without ``limit_uploads`` viser buffers all 96 parts (50 MB) and joins them
     (another 50 MB) before ``load_upload`` refuses the size: the same message shows, but
     the server's peak RSS grows by about 100 MB."""
-    from viser import _messages
-
     srv, page, sb = tab
     client = srv.server.get_clients()[_client_id(srv, sb)]
-    upload_uuid = sb.gui.upload._impl.uuid
+    upload_uuid = compat.element_id(sb.gui.upload)
     starts: list[Any] = []
     parts: set[int] = set()
 
     # run after viser's and limit_uploads' handlers (registered later): count what arrived
-    def on_start(_cid: int, msg: _messages.FileTransferStartUpload) -> None:
+    def on_start(_cid: int, msg: compat.FileTransferStartUpload) -> None:
         if msg.source_component_uuid == upload_uuid:
             starts.append(msg)
 
-    def on_part(_cid: int, msg: _messages.FileTransferPart) -> None:
+    def on_part(_cid: int, msg: compat.FileTransferPart) -> None:
         if starts and msg.transfer_uuid == starts[-1].transfer_uuid:
             parts.add(msg.part_index)
 
-    ws = client.gui._websock_interface
-    ws.register_handler(_messages.FileTransferStartUpload, on_start)
-    ws.register_handler(_messages.FileTransferPart, on_part)
+    undo = [compat.on_upload_start(client.gui, on_start),
+            compat.on_upload_part(client.gui, on_part)]
     try:
         huge = tmp_path / "huge.toml"
         with huge.open("wb") as f:
@@ -438,13 +437,13 @@ def test_50_mb_upload_is_refused_unbuffered(tab: Any, ui: Any, tmp_path: Path) -
         ui.wait_for(lambda: len(parts) == n_parts, timeout=180.0, what="all 96 parts read")
         peak_mib = (_vm_kib("VmHWM") - base_kib) / 1024
         assert peak_mib < 30, f"the server's peak RSS grew by {peak_mib:.0f} MiB"
-        assert client.gui._current_file_upload_states == {}
+        assert compat.unfinished_uploads(client.gui) == {}
         assert sb.state.scene is scene_before
         text = page.get_by_text("over the 1.0 MB limit", exact=False).first.inner_text()
         assert "huge.toml" in text and "current scene is kept" in text, text
     finally:
-        ws.unregister_handler(_messages.FileTransferStartUpload, on_start)
-        ws.unregister_handler(_messages.FileTransferPart, on_part)
+        for remove in undo:
+            remove()
     page.close()  # the last single-tab test: free the CPU for the shared server
     ui.wait_for(lambda: sb.state.closed, what="the tab's sandbox to be torn down")
 

@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.sandbox import draw
+from app.sandbox import viser_compat as compat
+from app.sandbox.layers.context import body_top
+from app.sandbox.selection import Target
 from qhcore.field import potential
 from qhcore.scene import resolve_scene, scenes_in_lesson_order
 from tests.browser.helpers import pick_option
@@ -75,7 +77,7 @@ def test_arrow_keys_on_a_slider_leave_the_camera(teacher: Any, ui: Any) -> None:
     cam = client_of(srv, sb).camera
     ui.settle(page, 1.0)
     before, k_t0 = pose(cam), sb.state.scene.field.k_t
-    thumb = page.locator(f'[id="{sb.gui.k_t._impl.uuid}"] [role="slider"]')
+    thumb = page.locator(f'[id="{compat.element_id(sb.gui.k_t)}"] [role="slider"]')
     thumb.focus()
     for _ in range(5):
         thumb.press("ArrowRight")
@@ -141,7 +143,7 @@ def test_scenes_in_lesson_order_and_a_switch_leaves_nothing(teacher: Any, ui: An
     if w != 1280:
         pytest.skip("the list and the switch are the same at every size")
     page.get_by_role("tab", name="Scene").click(force=True)
-    page.locator(f'[id="{sb.gui.scene_select._impl.uuid}"]').click(force=True)
+    page.locator(f'[id="{compat.element_id(sb.gui.scene_select)}"]').click(force=True)
     shown = [o.inner_text() for o in page.get_by_role("option").all()]
     page.keyboard.press("Escape")
     titles = [resolve_scene(p.stem).name for p in scenes_in_lesson_order()]
@@ -149,14 +151,14 @@ def test_scenes_in_lesson_order_and_a_switch_leaves_nothing(teacher: Any, ui: An
     # from the car scene (a robot, a human, a goal) to a scene without any of them
     choose_scene(page, sb, "rankine_half_body")
     ui.wait_for(lambda: sb.state.scene_key == "rankine_half_body" and not sb.state.has_dirty()
-                and "/robot" not in sb.loop.target.scene._handle_from_node_name,
+                and "/robot" not in compat.node_names(sb.loop.target.scene),
                 what="the Rankine scene")
     ui.settle(page, 1.0)
-    names = set(sb.loop.target.scene._handle_from_node_name)
+    names = compat.node_names(sb.loop.target.scene)
     stale = {n for n in names if n.startswith(("/robot", "/objects/human", "/objects/goal",
                                                "/objects/robot", "/probe", "/inspect"))}
     assert not stale, stale
-    assert len(sb.loop.stats.critical) == len(sb.loop.critical_nodes.markers)
+    assert len(sb.loop.stats.critical) == len(sb.loop.layers.labels.critical.markers)
     # greyed-out controls show defaults, not the car scene's values
     assert sb.gui.human_speed.disabled and float(sb.gui.human_speed.value) == 1.0
     assert sb.gui.follow_distance.disabled and float(sb.gui.follow_distance.value) == 2.0
@@ -190,7 +192,7 @@ def test_readable_labels_that_never_overlap_and_markers_over_bodies(teacher: Any
     for i, a in enumerate(boxes):
         assert not any(overlap(a, b) for b in boxes[i + 1:] + st.blocked_boxes), a
     # the label text on screen: a label's pixels are as tall as its font says
-    labels = sb.loop.critical_nodes.labels
+    labels = sb.loop.layers.labels.critical.labels
     shown = [i for i, lab in enumerate(labels) if lab.visible]
     assert shown, "no label shown"
     for i, lab in enumerate(labels):
@@ -208,19 +210,19 @@ def test_readable_labels_that_never_overlap_and_markers_over_bodies(teacher: Any
     choose_scene(page, sb, "cylinder_circulation")
     ui.wait_for(lambda: sb.state.scene_key == "cylinder_circulation"
                 and not sb.state.has_dirty() and sb.loop.result is not None
-                and len(sb.loop.critical_nodes.markers) == len(sb.loop.result.critical)
+                and len(sb.loop.layers.labels.critical.markers) == len(sb.loop.result.critical)
                 and sb.loop.result.field.n_obstacles == 3, what="the cylinder scene")
-    top = draw.body_top(sb.state.scene, sb.loop.result.height)
-    edge = [m for c, m in zip(sb.loop.result.critical, sb.loop.critical_nodes.markers,
+    top = body_top(sb.state.scene, sb.loop.result.height)
+    edge = [m for c, m in zip(sb.loop.result.critical, sb.loop.layers.labels.critical.markers,
                               strict=True)
             if not c.inside_obstacle and abs(math.hypot(*c.position) - 0.5) < 0.01]
     assert len(edge) == 2 and all(m.position[2] >= top - 1e-6 for m in edge)
     # presentation mode: bigger labels and lines, no gizmos
     page.get_by_text("Presentation").first.click(force=True)
-    ui.wait_for(lambda: sb.state.view.presentation and not sb.loop.gizmos.handles
+    ui.wait_for(lambda: sb.state.view.presentation and not sb.loop.layers.gizmos.handles
                 and sb.loop.stats.font > 1.4 * font, what="presentation mode")
     page.get_by_text("Presentation").first.click(force=True)
-    ui.wait_for(lambda: not sb.state.view.presentation and sb.loop.gizmos.handles,
+    ui.wait_for(lambda: not sb.state.view.presentation and sb.loop.layers.gizmos.handles,
                 what="presentation off")
 
 
@@ -247,9 +249,9 @@ def test_the_key_and_the_axes_are_in_the_view(teacher: Any, ui: Any) -> None:
     sb.state.set_view(surface="log_speed")
     ui.wait_for(lambda: "log10 |v|" in key.inner_text(), what="the key to follow")
     sb.state.set_view(surface="phi")
-    names = set(sb.loop.target.scene._handle_from_node_name)
+    names = compat.node_names(sb.loop.target.scene)
     assert {"/axes/lines", "/axes/x_name", "/axes/y_name"} <= names
-    ticks = [sb.loop.target.scene._handle_from_node_name[n] for n in names
+    ticks = [compat.node(sb.loop.target.scene, n) for n in names
              if n.startswith("/axes/x") and n[7:].isdigit()]
     assert {t.text for t in ticks} >= {"-1", "0", "1"}
 
@@ -260,9 +262,10 @@ def test_handles_select_and_typed_positions(teacher: Any, ui: Any) -> None:
         pytest.skip("the same at every size")
     page.get_by_role("tab", name="Objects").click(force=True)
     ui.pick_option(page, sb.gui.target_select, "goal (0.00, 1.00)")
-    ui.wait_for(lambda: sb.state.target == "goal" and list(sb.loop.gizmos.handles) == ["goal"],
+    ui.wait_for(lambda: sb.state.target == Target("goal")
+                and list(sb.loop.layers.gizmos.handles) == [Target("goal")],
                 what="the goal selected, its gizmo alone")
-    x_box = page.locator(f'[id="{sb.gui.position._impl.uuid}"]')
+    x_box = page.locator(f'[id="{compat.element_id(sb.gui.position)}"]')
     y_box = x_box.locator("xpath=following::input[1]")
     for box, text in ((x_box, "0.3"), (y_box, "0.9")):
         box.click(force=True)
@@ -319,7 +322,7 @@ def test_the_plots_show_the_whole_run(teacher: Any, ui: Any) -> None:
     for tab in ("Scene", "Objects", "Field", "Robot"):
         page.get_by_role("tab", name=tab).click(force=True)
         assert page.get_by_role("button", name="Play").is_visible()
-        assert page.locator(f'[id="{sb.gui.k_t._impl.uuid}"]').is_visible()
+        assert page.locator(f'[id="{compat.element_id(sb.gui.k_t)}"]').is_visible()
         assert page.get_by_text("reached the goal").first.is_visible()
     page.get_by_role("button", name="Reset").click(force=True)
     ui.wait_for(lambda: sb.loop.runner.time == 0.0, what="the reset")
@@ -355,13 +358,13 @@ def test_probe_tracers_and_the_lesson(teacher: Any, ui: Any) -> None:
     # tracers: particles flowing with the field, on demand
     page.get_by_text("Tracer particles").first.click(force=True)
     ui.wait_for(lambda: sb.loop.stats.tracers > 3, what="the tracers")
-    first = sb.loop._tracers.xy.copy()
+    first = sb.loop.layers.tracers.particles.xy.copy()
     n = sb.loop.stats.tracers
     ui.wait_for(lambda: sb.loop.stats.tracers > n + 5, what="more tracer frames")
-    moved = np.linalg.norm(sb.loop._tracers.xy - first, axis=1)
+    moved = np.linalg.norm(sb.loop.layers.tracers.particles.xy - first, axis=1)
     assert np.median(moved) > 1e-3, "the particles do not flow"
     page.get_by_text("Tracer particles").first.click(force=True)
-    ui.wait_for(lambda: "/field/tracers" not in sb.loop.target.scene._handle_from_node_name,
+    ui.wait_for(lambda: "/field/tracers" not in compat.node_names(sb.loop.target.scene),
                 what="the tracers gone")
     # the lesson: Next and Back through the saddle-point steps
     choose_scene(page, sb, "lesson_saddle_points")

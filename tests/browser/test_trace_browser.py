@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.sandbox import viser_compat as compat
 from app.sandbox.trace import K_T_RANGE, TRACE_IDLE
 from qhcore.continuation import trace_critical_points
 
@@ -53,7 +54,7 @@ def test_trace_draws_follows_k_t_and_a_drag(tab: Any, ui: Any) -> None:
     events = sb.loop.stats.trace_events
     assert [k for k, _ in events] == ["saddle-node", "saddle-node"]
     assert sorted(v for _, v in events) == pytest.approx([-0.62748, 0.62748], abs=1e-4)
-    nodes = sb.loop.target.scene._handle_from_node_name
+    nodes = compat.node_names(sb.loop.target.scene)
     assert "/trace/paths" in nodes and "/trace/now" in nodes and "/trace/e0" in nodes
     # the event labels take part in the layout: kept clear of the points' labels, the key
     # and the axes' labels
@@ -69,7 +70,7 @@ def test_trace_draws_follows_k_t_and_a_drag(tab: Any, ui: Any) -> None:
     for i, a in enumerate(boxes):
         assert not any(overlap(a, b) for b in boxes[i + 1:] + st.blocked_boxes), a
     # and drawn: the canvas changes where an event's label is switched off
-    label = next(lab for lab in sb.loop.trace_nodes.event_labels
+    label = next(lab for lab in sb.loop.layers.labels.trace.event_labels
                  if lab.text == shown_events[0])
     ui.settle(page, 1.0)
     with_label = ui.canvas_pixels(page).astype(int)
@@ -92,7 +93,7 @@ def test_trace_draws_follows_k_t_and_a_drag(tab: Any, ui: Any) -> None:
     computed = sb.loop.stats.trace_ms
     assert computed > 0
     updates = sb.loop.stats.updates
-    slider = page.locator(f'[id="{sb.gui.k_t._impl.uuid}"]')
+    slider = page.locator(f'[id="{compat.element_id(sb.gui.k_t)}"]')
     slider.scroll_into_view_if_needed()
     sbox = slider.bounding_box()
     page.mouse.click(sbox["x"] + 0.54 * sbox["width"], sbox["y"] + sbox["height"] / 2)
@@ -127,5 +128,5 @@ def test_trace_draws_follows_k_t_and_a_drag(tab: Any, ui: Any) -> None:
     # unchecked: the trace and its plot go
     page.get_by_text("Trace k_t").first.click(force=True)
     ui.wait_for(lambda: not plot_state(page).get("shown"), what="the plot hidden")
-    ui.wait_for(lambda: sb.loop.trace_nodes.frame is not None
-                and not sb.loop.trace_nodes.frame.visible, what="the trace hidden")
+    ui.wait_for(lambda: sb.loop.layers.labels.trace.frame is not None
+                and not sb.loop.layers.labels.trace.frame.visible, what="the trace hidden")
