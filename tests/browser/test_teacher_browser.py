@@ -278,7 +278,7 @@ def test_handles_select_and_typed_positions(teacher: Any, ui: Any) -> None:
     ui.wait_for(lambda: "goal (0.30, 0.90)" in sb.gui.target_select.options,
                 what="the panel synced")
     ui.pick_option(page, sb.gui.target_select, "robot start (0.00, -1.50)")
-    ui.wait_for(lambda: sb.state.target == "robot", what="the robot selected")
+    ui.wait_for(lambda: sb.state.target == Target("robot"), what="the robot selected")
     page.get_by_role("tab", name="Field").click(force=True)  # another tab is open
     sb.state.edit_scene(lambda s: s.with_updates(robot={**s.robot.model_dump(),
                                                         "position": (0.1, 0.0)}))
