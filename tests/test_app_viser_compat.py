@@ -78,3 +78,8 @@ def test_connections_are_seen_first_and_aborted_at_once() -> None:
                 c.recv(timeout=5)
     finally:
         srv.stop()
+
+
+def test_the_client_page_is_where_the_sandbox_reads_it() -> None:
+    page = compat.client_index_path().read_bytes()
+    assert b"<head>" in page and b"<script" in page

@@ -21,13 +21,13 @@ from __future__ import annotations
 import gzip
 import http
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-import viser
 from websockets.asyncio.server import ServerConnection
 from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
+
+from app.sandbox import viser_compat as compat
 
 __all__ = ["PAGE_SCRIPT", "page_handler", "patched_index"]
 
@@ -91,10 +91,6 @@ def patched_index(original: bytes) -> bytes:
     return original[:cut] + tag + original[cut:]
 
 
-def _index_path() -> Path:
-    return Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
-
-
 def page_handler(inner: Callable[..., Any] | None) -> Callable[..., Any]:
     """A websockets ``process_request`` that serves the patched page for ``/`` and
     ``/index.html`` and leaves everything else (files, the websocket) to ``inner``."""
@@ -106,7 +102,7 @@ def page_handler(inner: Callable[..., Any] | None) -> Callable[..., Any]:
                 path in ("/", "/index.html"):
             use_gzip = "gzip" in request.headers.get("Accept-Encoding", "")
             if use_gzip not in cache:
-                body = patched_index(_index_path().read_bytes())
+                body = patched_index(compat.client_index_path().read_bytes())
                 cache[use_gzip] = gzip.compress(body) if use_gzip else body
             payload = cache[use_gzip]
             headers = Headers({"Content-Type": "text/html; charset=utf-8",

@@ -27,6 +27,8 @@ inbound and upload tests fail when a shim stops working).
 - :func:`websockets_serve_hook`: viser builds its websockets server inside its
   constructor with ``websockets.asyncio.server.serve`` and no ``process_request`` hook;
   the hook wraps that function while the constructor runs.
+- :func:`client_index_path`: where viser's built client page is inside its package (the
+  sandbox serves its own version of that page, :mod:`app.sandbox.page`).
 - :func:`wrap_receive`: viser reads every client message with ``await connection.recv()``
   (``infra._infra._message_consumer``); wrapping ``recv`` is where the server sees a
   message before viser does.
@@ -46,6 +48,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import viser
@@ -56,6 +59,7 @@ __all__ = [
     "FileTransferPart",
     "FileTransferStartUpload",
     "abort_connections",
+    "client_index_path",
     "element_id",
     "end_upload",
     "is_removed",
@@ -225,3 +229,8 @@ def wrap_receive(connection: Any, wrap: Callable[[Callable[..., Any]], Callable[
     """Replace a websocket connection's ``recv`` (what viser awaits for each message)
     with ``wrap(recv)``."""
     connection.recv = wrap(connection.recv)
+
+
+def client_index_path() -> Path:
+    """viser's built client page (what it serves for ``/``)."""
+    return Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
