@@ -1,4 +1,5 @@
-"""Shared fixtures: the command line's two entry points, never looked up on PATH.
+"""Shared fixtures: the command line's two entry points, never looked up on PATH; the
+hypothesis profile of CI runs.
 
 ``python -m app.main`` (this interpreter) always; the ``qh-sandbox`` script only from this
 interpreter's own environment (the venv's bin/, where ``pip install -e .`` puts it). A
@@ -7,12 +8,21 @@ interpreter's own environment (the venv's bin/, where ``pip install -e .`` puts 
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# CI replays the same examples every run (a property test that fails there fails for a
+# reason anyone can reproduce with CI=true); a developer's runs explore new ones and keep
+# what fails in .hypothesis/.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 CliRunner = Callable[..., subprocess.CompletedProcess[str]]
 
